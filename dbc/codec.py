@@ -1,0 +1,221 @@
+"""Load the bench DBC once; encode and decode its frames with E2E protection.
+
+The codec is pure: it turns physical values into ``(frame_id, bytes)`` and
+received ``(frame_id, bytes)`` back into physical values plus an
+:class:`~dbc.e2e.E2EStatus`.  It never touches a bus or a clock.
+
+Encoding is strict (cantools ``strict=True``): an unknown or missing signal,
+a NaN/inf or an out-of-range value raises :class:`~dbc.errors.EncodeError`.
+Decoding never raises for what a bus can deliver: a wrong length, a bad CRC,
+an unknown ID or an out-of-range field become a status, so the node at the
+edge can count it and carry on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from functools import cache
+from pathlib import Path
+from typing import NamedTuple
+
+import cantools
+import cantools.database
+from cantools.database.can import Message
+
+from dbc import fastpack
+from dbc.e2e import E2EStatus, SequenceCheck, counter_of, e2e_crc, protect
+from dbc.errors import CodecError, EncodeError, UnknownMessageError
+from dbc.fastpack import FastPacker
+
+DBC_PATH = Path(__file__).with_name("wastegate.dbc")
+
+
+class Decoded(NamedTuple):
+    """One received frame as the application sees it."""
+
+    name: str | None
+    signals: Mapping[str, float]
+    status: E2EStatus
+    counter: int = -1
+    lost: int = 0
+
+
+_EMPTY: Mapping[str, float] = {}
+
+
+@dataclass(frozen=True)
+class MessageSpec:
+    """What the codec needs to know about one DBC message."""
+
+    name: str
+    frame_id: int
+    length: int
+    data_id: int
+    cycle_time_s: float | None
+    senders: tuple[str, ...]
+    crc_signal: str
+    counter_signal: str
+    app_signals: tuple[str, ...]
+    ranges: Mapping[str, tuple[float, float]] = field(repr=False)
+    message: Message = field(repr=False)
+    packer: FastPacker | None = field(default=None, repr=False)
+
+
+def _spec(msg: Message) -> MessageSpec:
+    names = [s.name for s in msg.signals]
+    crc_name = next(n for n in names if n.endswith("_CRC"))
+    ctr_name = next(n for n in names if n.endswith("_Counter"))
+    ranges = {
+        s.name: (float(s.minimum), float(s.maximum))
+        for s in msg.signals
+        if s.minimum is not None and s.maximum is not None
+    }
+    data_id = int(msg.dbc.attributes["E2E_DataID"].value) if msg.dbc else msg.frame_id
+    return MessageSpec(
+        name=msg.name,
+        frame_id=msg.frame_id,
+        length=msg.length,
+        data_id=data_id,
+        cycle_time_s=msg.cycle_time / 1000.0 if msg.cycle_time else None,
+        senders=tuple(msg.senders),
+        crc_signal=crc_name,
+        counter_signal=ctr_name,
+        app_signals=tuple(n for n in names if n not in (crc_name, ctr_name)),
+        ranges=ranges,
+        message=msg,
+        packer=FastPacker(msg, crc_name, ctr_name) if fastpack.supports(msg) else None,
+    )
+
+
+class Codec:
+    """Encode/decode every message of one DBC file, with E2E protection.
+
+    ``fast=True`` packs bits with :class:`~dbc.fastpack.FastPacker` where the
+    message allows it; ``fast=False`` uses cantools for everything (the
+    reference the fast path is tested against).
+    """
+
+    def __init__(self, path: Path | str = DBC_PATH, fast: bool = True) -> None:
+        self.path = Path(path)
+        self.fast = fast
+        try:
+            database = cantools.database.load_file(str(self.path), strict=True)
+        except (OSError, cantools.database.UnsupportedDatabaseFormatError) as err:
+            raise CodecError(f"cannot load {self.path}: {err}") from err
+        if not isinstance(database, cantools.database.can.Database):
+            raise CodecError(f"{self.path} is not a CAN database")
+        self.database: cantools.database.can.Database = database
+        self.specs: dict[str, MessageSpec] = {}
+        self.by_id: dict[int, MessageSpec] = {}
+        for msg in self.database.messages:
+            spec = _spec(msg)
+            if not fast:
+                spec = replace(spec, packer=None)
+            self.specs[spec.name] = spec
+            self.by_id[spec.frame_id] = spec
+
+    def spec(self, name: str) -> MessageSpec:
+        """The spec of message ``name``; raises UnknownMessageError."""
+        try:
+            return self.specs[name]
+        except KeyError:
+            raise UnknownMessageError(f"no message {name!r} in {self.path.name}") from None
+
+    def encode(self, name: str, values: Mapping[str, float], counter: int) -> tuple[int, bytes]:
+        """Frame ``name`` from physical ``values`` with alive ``counter``.
+
+        ``values`` must hold every application signal (not the CRC or the
+        counter).  Returns ``(frame_id, payload)``.
+        """
+        spec = self.specs.get(name) or self.spec(name)
+        if spec.packer is not None:
+            payload = spec.packer.encode(values, counter)
+        else:
+            payload = self._encode_reference(spec, values, counter)
+        protect(spec.data_id, payload, counter)
+        return spec.frame_id, bytes(payload)
+
+    def _encode_reference(self, spec: MessageSpec, values: Mapping[str, float], counter: int) -> bytearray:
+        name = spec.name
+        full: dict[str, float] = {spec.crc_signal: 0, spec.counter_signal: counter & 0x0F}
+        for key, value in values.items():
+            if key not in spec.ranges or key in (spec.crc_signal, spec.counter_signal):
+                raise EncodeError(f"{name}: unknown signals {[key]}")
+            low, high = spec.ranges[key]
+            if not low <= value <= high:  # also false for NaN
+                raise EncodeError(f"{name}.{key}: {value!r} outside [{low}, {high}]")
+            full[key] = value
+        if len(full) != len(spec.ranges):
+            missing = sorted(set(spec.app_signals) - set(values))
+            raise EncodeError(f"{name}: missing signal {missing[0]!r}")
+        try:
+            raw = spec.message.encode(full, scaling=True, padding=False, strict=True)
+        except (cantools.database.EncodeError, ValueError, KeyError) as err:
+            raise EncodeError(f"{name}: {err}") from err
+        return bytearray(raw)
+
+    def decode(self, frame_id: int, data: bytes | bytearray) -> Decoded:
+        """Physical values of a received frame and its stateless E2E verdict.
+
+        The counter sequence is judged by :class:`Receiver`; here the status
+        is one of OK, WRONG_LENGTH, WRONG_CRC, UNKNOWN_ID, OUT_OF_RANGE.
+        """
+        spec = self.by_id.get(frame_id)
+        if spec is None:
+            return Decoded(None, _EMPTY, E2EStatus.UNKNOWN_ID)
+        if len(data) != spec.length:
+            return Decoded(spec.name, _EMPTY, E2EStatus.WRONG_LENGTH)
+        if e2e_crc(spec.data_id, data) != data[0]:
+            return Decoded(spec.name, _EMPTY, E2EStatus.WRONG_CRC)
+        signals = spec.packer.decode(data) if spec.packer is not None else self._decode_reference(spec, data)
+        if signals is None:
+            return Decoded(spec.name, _EMPTY, E2EStatus.OUT_OF_RANGE, counter_of(data))
+        return Decoded(spec.name, signals, E2EStatus.OK, counter_of(data))
+
+    @staticmethod
+    def _decode_reference(spec: MessageSpec, data: bytes | bytearray) -> dict[str, float] | None:
+        decoded = spec.message.decode(bytes(data), decode_choices=False, scaling=True)
+        if not isinstance(decoded, dict):
+            return None  # container messages are not part of this DBC
+        signals: dict[str, float] = dict(decoded)
+        for key, (low, high) in spec.ranges.items():
+            if not low - 1e-9 <= signals[key] <= high + 1e-9:
+                return None
+        return signals
+
+    def cycle_time_s(self, name: str) -> float | None:
+        """The DBC cycle time of ``name`` in seconds (None: event message)."""
+        return self.spec(name).cycle_time_s
+
+
+class Receiver:
+    """Stateful receive side: stateless decode plus per-message counter supervision."""
+
+    def __init__(self, codec: Codec, names: tuple[str, ...] | None = None, max_delta: int = 3) -> None:
+        self.codec = codec
+        wanted = names if names is not None else tuple(codec.specs)
+        self._seq = {codec.spec(n).frame_id: SequenceCheck(max_delta) for n in wanted}
+
+    def accepts(self, frame_id: int) -> bool:
+        """Whether this receiver listens to ``frame_id``."""
+        return frame_id in self._seq
+
+    def decode(self, frame_id: int, data: bytes | bytearray) -> Decoded:
+        """Decode and supervise the counter; never raises for bus data."""
+        seq = self._seq.get(frame_id)
+        if seq is None:
+            return Decoded(None, _EMPTY, E2EStatus.UNKNOWN_ID)
+        decoded = self.codec.decode(frame_id, data)
+        if decoded.status is not E2EStatus.OK:
+            return decoded
+        status, lost = seq.check(decoded.counter)
+        if status is E2EStatus.OK:
+            return decoded._replace(lost=lost) if lost else decoded
+        return decoded._replace(status=status)
+
+
+@cache
+def default_codec() -> Codec:
+    """The bench DBC, loaded once per process."""
+    return Codec()

@@ -1,0 +1,1 @@
+"""The controller side: observers, control laws, features, diagnostics, modes."""

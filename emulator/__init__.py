@@ -1,0 +1,1 @@
+"""The plant side: actuator models, position sensor, engine, fault injection."""

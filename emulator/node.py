@@ -1,0 +1,147 @@
+"""The emulator node: actuator + sensor + engine behind the DBC.
+
+Per 1 ms tick: take the commands that arrived, integrate the plant to now,
+sample the sensor, send WG_Feedback; every 10 ms send ENG_Status and the HIL
+truth; every 100 ms the fault and loop status.  Commands are taken as
+arriving at the tick that sees them (a real actuator samples its input too).
+"""
+
+from __future__ import annotations
+
+import random
+
+import can
+
+from dbc.codec import Codec
+from emulator.engine import Engine
+from emulator.registry import make_actuator
+from emulator.sensor import PositionSensor
+from emulator.unit import Unit
+from harness.clock import Clock
+from harness.node import BusPort, Node, publish_loop_stats
+
+RX = ("WG_Command", "HIL_EngineCmd", "HIL_FaultInject")
+TX = ("WG_Feedback", "ENG_Status", "HIL_Truth", "HIL_TruthAux", "HIL_FaultStatus", "ACT_LoopStats")
+
+
+class EmulatorNode(Node):
+    """Plant side of the bench on one bus connection."""
+
+    name = "emulator"
+    period_s = 0.001
+    command_timeout_s = 0.05  # no WG_Command for this long: the actuator de-energises itself
+
+    def __init__(
+        self,
+        clock: Clock,
+        bus_port: BusPort,
+        unit: Unit,
+        *,
+        actuator: str = "electric",
+        noise_seed: int = 0,
+        theta0: float | None = None,
+        engine: Engine | None = None,
+        fault_injection: bool = False,
+    ) -> None:
+        super().__init__(clock, bus_port)
+        self.unit = unit
+        self.kind = actuator
+        self.actuator = make_actuator(actuator, unit, theta0)
+        self.sensor = PositionSensor(unit.sensor, random.Random(f"sensor-noise-{noise_seed}"))
+        self.engine = engine or Engine()
+        self.fault_injection = fault_injection
+        self.faults_accepted = 0
+        self.faults_refused = 0
+        self._last_cmd_t: float | None = None
+        self._timed_out = False
+        self._t_prev: float | None = None
+
+    @staticmethod
+    def make_port(bus: can.BusABC, codec: Codec) -> BusPort:
+        """The bus port with this node's receive and transmit sets."""
+        return BusPort(bus, codec, RX, TX)
+
+    def tick(self, now: float) -> None:
+        act = self.actuator
+        for frame in self.port.poll():
+            sig = frame.signals
+            if frame.name == "WG_Command":
+                act.command(now, sig["Command_Duty"], sig["Command_Mode"] == 1)
+                self._last_cmd_t = now
+                self._timed_out = False
+            elif frame.name == "HIL_EngineCmd":
+                self.engine.command(sig["EngineCmd_Speed"], sig["EngineCmd_Throttle"], sig["EngineCmd_RampRate"])
+            elif frame.name == "HIL_FaultInject":
+                if self.fault_injection:
+                    self.faults_accepted += 1
+                else:
+                    self.faults_refused += 1
+        if self._last_cmd_t is not None and not self._timed_out and now - self._last_cmd_t > self.command_timeout_s:
+            act.command(now, 50.0, False)
+            self._timed_out = True
+        dt = 0.0 if self._t_prev is None else now - self._t_prev
+        self._t_prev = now
+        eng = self.engine
+        eng.step(dt)
+        act.set_engine(eng.load_pct, eng.pulsation_hz)
+        act.advance_to(now)
+        port = self.port
+        port.send(
+            "WG_Feedback",
+            {
+                "Feedback_OverTemp": 1 if act.winding_c > 150.0 else 0,
+                "Feedback_MotorFault": 0,
+                "Feedback_CommandTimeout": 1 if self._timed_out else 0,
+                "Feedback_SupplyLow": 0,
+                "Feedback_SensorVoltage": self.sensor.read(act.theta),
+                "Feedback_MotorCurrent": min(max(act.current_a, -12.8), 12.7),
+                "Feedback_Temperature": min(max(act.winding_c, -40.0), 215.0),
+            },
+            now,
+        )
+        k = self.k
+        if k % 10 == 0:
+            port.send(
+                "ENG_Status",
+                {
+                    "Engine_Running": 1 if eng.running else 0,
+                    "Engine_Speed": min(eng.speed_rpm, 16383.75),
+                    "Engine_Throttle": eng.throttle_pct,
+                    "Engine_Load": eng.load_pct,
+                },
+                now,
+            )
+            port.send(
+                "HIL_Truth",
+                {
+                    "Truth_AtStop": act.in_contact,
+                    "Truth_Position": min(max(act.position_pct, -50.0), 150.0),
+                    "Truth_Speed": min(max(act.speed_pct_s, -3000.0), 3000.0),
+                    "Truth_AppliedDuty": act.applied_duty_pct,
+                },
+                now,
+            )
+            port.send(
+                "HIL_TruthAux",
+                {
+                    "TruthAux_Sealed": 1 if act.sealed else 0,
+                    "TruthAux_ImpactSpeed": min(act.impact_speed, 6553.5),
+                    "TruthAux_SealForce": min(act.seat_force_n, 6553.5),
+                    "TruthAux_ActuatorPressure": min(max(getattr(act, "actuator_kpa", 0.0), 0.0), 127.5),
+                    "TruthAux_TankPressure": min(max(getattr(act, "tank_kpa", 0.0), 0.0), 127.5),
+                },
+                now,
+            )
+        if k % 100 == 0:
+            port.send(
+                "HIL_FaultStatus",
+                {
+                    "FaultStatus_Enabled": 1 if self.fault_injection else 0,
+                    "FaultStatus_Active": 0,
+                    "FaultStatus_ActiveCount": 0,
+                    "FaultStatus_Accepted": min(self.faults_accepted, 65535),
+                    "FaultStatus_Refused": min(self.faults_refused, 65535),
+                },
+                now,
+            )
+            publish_loop_stats(port, "ACT_LoopStats", "ActLoop", self.loop_stats, now)

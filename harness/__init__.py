@@ -1,0 +1,1 @@
+"""Runtimes (simulated and real time), scenarios, metrics, recording, plots, CLI."""

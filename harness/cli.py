@@ -1,0 +1,140 @@
+"""``wgbench``: the bench's command line.
+
+Each subcommand is one entry of :data:`COMMANDS` (name -> adder of its
+arguments and its handler).  Bench errors print one line and exit 1;
+Ctrl-C and programming errors are not caught here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from dbc.errors import BenchError
+
+Handler = Callable[[argparse.Namespace], int]
+COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None], Handler]] = {}
+
+
+def command(
+    name: str, help_text: str, add_args: Callable[[argparse.ArgumentParser], None]
+) -> Callable[[Handler], Handler]:
+    """Register a subcommand."""
+
+    def deco(fn: Handler) -> Handler:
+        COMMANDS[name] = (help_text, add_args, fn)
+        return fn
+
+    return deco
+
+
+def _no_args(p: argparse.ArgumentParser) -> None:
+    pass
+
+
+# --- simulated time ---------------------------------------------------------------
+@command("scenarios", "list the named scenarios", _no_args)
+def _scenarios(args: argparse.Namespace) -> int:
+    from harness.scenarios import SCENARIOS
+
+    width = max(len(n) for n in SCENARIOS)
+    for name, scn in SCENARIOS.items():
+        print(f"{name:<{width}}  {scn.description}")
+    return 0
+
+
+def _run_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", help="scenario name (see `wgbench scenarios`)")
+    p.add_argument("--seed", type=int, default=1, help="unit and noise seed (default 1)")
+    p.add_argument("--log", type=Path, help="record every frame (.log candump, .asc, .blf, ... by extension)")
+    p.add_argument("--plot", type=Path, help="write a plot in the paper's layout (.png)")
+
+
+@command("run", "run a scenario in simulated time, print its metrics", _run_args)
+def _run(args: argparse.Namespace) -> int:
+    from harness.report import print_result
+    from harness.scenarios import run_scenario
+
+    result = run_scenario(args.scenario, seed=args.seed, record=args.log)
+    print_result(result)
+    if args.log:
+        print(f"log: {args.log}")
+    if args.plot:
+        from harness.plot import plot_run
+
+        plot_run(result.trace, args.plot, title=f"{result.scenario.name}: {result.scenario.description}")
+        print(f"plot: {args.plot}")
+    return 0 if result.passed else 3
+
+
+def _demo_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, default=Path("out"), help="folder for logs and plots (default ./out)")
+    p.add_argument("--seed", type=int, default=1)
+
+
+@command("demo", "the paper's fig. 14 and 15 steps at 2400 rpm: metrics, candump logs, plots", _demo_args)
+def _demo(args: argparse.Namespace) -> int:
+    from harness.plot import plot_run
+    from harness.report import print_result
+    from harness.scenarios import run_scenario
+
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise BenchError(f"cannot create {args.out}: {err.strerror}") from err
+    ok = True
+    for name in ("fig14", "fig15"):
+        log = args.out / f"{name}.log"
+        result = run_scenario(name, seed=args.seed, record=log)
+        print_result(result)
+        png = plot_run(result.trace, args.out / f"{name}.png", title=f"{name}: {result.scenario.description}")
+        print(f"log: {log}   plot: {png}\n")
+        ok &= result.passed
+    print("decode a log with:  cantools decode dbc/wastegate.dbc < out/fig14.log | less")
+    return 0 if ok else 3
+
+
+def _perf_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per run (default 10)")
+    p.add_argument("--repeat", type=int, default=3, help="runs; the best and the median are reported (default 3)")
+    p.add_argument(
+        "--interface",
+        default="wgsim",
+        choices=["wgsim", "virtual"],
+        help="python-can interface for the in-process bus (default wgsim)",
+    )
+
+
+@command("perf", "benchmark: real-time factor of the simulated-time bench", _perf_args)
+def _perf(args: argparse.Namespace) -> int:
+    from harness.perf import print_sim_perf
+
+    print_sim_perf(args.seconds, args.repeat, args.interface)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every registered subcommand."""
+    parser = argparse.ArgumentParser(prog="wgbench", description="Wastegate position-control CAN bench")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (help_text, add_args, fn) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        add_args(p)
+        p.set_defaults(handler=fn)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``wgbench`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.handler(args))
+    except BenchError as err:
+        print(f"wgbench {args.command}: error: {err}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,267 @@
+"""The thin shell around the pure models: a bus port and a periodic node.
+
+A :class:`BusPort` is the node's edge.  It drains the python-can bus without
+blocking, decodes every frame against the DBC with E2E supervision, counts
+whatever is wrong with it and never raises for bus data; it encodes and
+sends the node's own messages with their alive counters.
+
+A :class:`Node` runs ``tick(now)`` on absolute deadlines (``due = t0 + k *
+period``; never ``sleep(period)``) from a :class:`~harness.clock.Clock`, so
+the same node runs in simulated time and in real time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import Callable, Iterable, Mapping
+from types import TracebackType
+
+import can
+
+from dbc.codec import Codec, Decoded, Receiver
+from dbc.e2e import E2EStatus
+from harness.clock import Clock
+from harness.stats import LoopStats, RxStats
+
+
+class BusPort:
+    """A node's connection to the bus: decode/count on receive, encode/count on send."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        codec: Codec,
+        rx: Iterable[str],
+        tx: Iterable[str],
+        *,
+        max_rx_per_poll: int = 256,
+        tap: Callable[[can.Message], None] | None = None,
+    ) -> None:
+        self.bus = bus
+        self.codec = codec
+        self.rx_names = tuple(rx)
+        self.tx_names = tuple(tx)
+        self.receiver = Receiver(codec, self.rx_names)
+        self._own_ids = frozenset(codec.spec(n).frame_id for n in self.tx_names)
+        self._counters = dict.fromkeys(self.tx_names, 0)
+        self.max_rx_per_poll = max_rx_per_poll
+        self.tap = tap
+        self.stats = RxStats()
+        self.tx_count = 0
+        self.tx_errors = 0
+        self.last_status: dict[str, E2EStatus] = {}
+        for name in self.rx_names:
+            self.stats.counters(name)
+
+    def poll(self) -> list[Decoded]:
+        """Every usable frame waiting on the bus, in arrival order (non-blocking).
+
+        Returns the decoded frames whose E2E status is OK; everything else is
+        counted in :attr:`stats` and dropped.
+        """
+        out: list[Decoded] = []
+        recv = self.bus.recv
+        decode = self.receiver.decode
+        accepts = self.receiver.accepts
+        own = self._own_ids
+        stats = self.stats
+        counters = stats.per_message
+        tap = self.tap
+        ok = E2EStatus.OK
+        for _ in range(self.max_rx_per_poll):
+            try:
+                msg = recv(0.0)
+            except can.CanError:
+                stats.malformed += 1
+                continue
+            if msg is None:
+                return out
+            if tap is not None:
+                tap(msg)
+            if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
+                stats.malformed += 1
+                continue
+            fid = msg.arbitration_id
+            if fid in own:
+                stats.own_echo += 1
+                continue
+            if not accepts(fid):
+                if fid not in self.codec.by_id:
+                    stats.unknown_id += 1
+                continue  # a known frame for somebody else
+            decoded = decode(fid, msg.data)
+            status = decoded.status
+            self.last_status[decoded.name] = status  # type: ignore[index]
+            if status is ok:
+                c = counters[decoded.name]  # type: ignore[index]
+                c.ok += 1
+                if decoded.lost:
+                    c.lost += decoded.lost
+                out.append(decoded)
+            else:
+                counters[decoded.name].count(status, 0)  # type: ignore[index]
+        stats.dropped_overflow += 1  # more waiting than one poll takes: the rest stays queued
+        return out
+
+    def send(self, name: str, values: Mapping[str, float], now: float) -> can.Message:
+        """Encode ``name`` with the next alive counter and put it on the bus."""
+        counter = self._counters[name]
+        self._counters[name] = (counter + 1) & 0x0F
+        fid, data = self.codec.encode(name, values, counter)
+        msg = can.Message(timestamp=now, arbitration_id=fid, is_extended_id=False, data=data, check=False)
+        try:
+            self.bus.send(msg)
+        except can.CanError:
+            self.tx_errors += 1
+        else:
+            self.tx_count += 1
+            if self.tap is not None:
+                self.tap(msg)
+        return msg
+
+
+class Node:
+    """A periodic bus participant; an async context manager that owns one task.
+
+    Subclasses implement :meth:`tick`.  ``tick`` runs at ``t0 + k * period``;
+    a tick that starts more than a period late skips the missed deadlines
+    (counted in ``loop_stats.skipped``) rather than bursting to catch up.
+    """
+
+    period_s: float = 0.001
+    name: str = "node"
+
+    def __init__(self, clock: Clock, port: BusPort, phase_s: float = 0.0) -> None:
+        self.clock = clock
+        self.port = port
+        # offset of this node's ticks within the period: in simulated time it
+        # fixes the order of nodes that share a period (sensor sample first,
+        # then the controller), as sample and compute phases do on hardware
+        self.phase_s = phase_s
+        self.loop_stats = LoopStats(self.period_s)
+        self.k = 0  # tick index
+        self._task: asyncio.Task[None] | None = None
+        self.error: BaseException | None = None
+
+    def tick(self, now: float) -> None:
+        """One period of work: poll, compute, send.  Must not block."""
+        raise NotImplementedError
+
+    async def run(self) -> None:
+        """Tick on absolute deadlines until cancelled."""
+        await run_lockstep(self.clock, [self], self.period_s, self.phase_s)
+
+    async def __aenter__(self) -> Node:
+        if self._task is None:
+            self._task = asyncio.create_task(self._guarded(), name=self.name)
+        return self
+
+    async def _guarded(self) -> None:
+        try:
+            await self.run()
+        except asyncio.CancelledError:
+            raise
+        except BaseException as err:  # kept for the owner to report
+            self.error = err
+            raise
+
+    async def __aexit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        await self.stop()
+
+    async def stop(self) -> None:
+        """Cancel the node's task and wait for it; safe to call twice."""
+        task, self._task = self._task, None
+        if task is None:
+            return
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+
+def publish_loop_stats(port: BusPort, message: str, prefix: str, stats: LoopStats, now: float) -> None:
+    """Send a node's loop statistics (recent p50/p99, max and late ticks since start)."""
+    p50, p99 = stats.recent_percentiles()
+    port.send(
+        message,
+        {
+            f"{prefix}_LatenessP50": min(p50 * 1e3, 40.95),
+            f"{prefix}_LatenessP99": min(p99 * 1e3, 40.95),
+            f"{prefix}_LatenessMax": min(stats.max_s * 1e3, 40.95),
+            f"{prefix}_LateTicks": min(stats.late, 4095),
+        },
+        now,
+    )
+
+
+async def run_lockstep(clock: Clock, nodes: list[Node], period_s: float, phase_s: float = 0.0) -> None:
+    """Tick ``nodes`` in list order at ``t0 + phase + k * period`` until cancelled.
+
+    This is the periodic driver of every node: one node per task in real
+    time (:meth:`Node.run`); in simulated time the runtime may drive nodes
+    that share a period from one task, in the fixed order sensor sample ->
+    controller, which is both deterministic and one timer wake-up per period
+    instead of one per node.  A tick that starts a period or more late skips
+    the missed deadlines (counted), it does not burst to catch up.
+    """
+    t0 = clock.now() + phase_s
+    k = 0
+    while True:
+        due = t0 + k * period_s
+        await clock.sleep_until(due)
+        now = clock.now()
+        lateness = now - due
+        if lateness >= period_s:
+            missed = int(lateness / period_s)
+            k += missed
+        else:
+            missed = 0
+        for node in nodes:
+            node.loop_stats.record(lateness)
+            node.loop_stats.skipped += missed
+            node.k = k
+            node.tick(now)
+        k += 1
+
+
+class Lockstep:
+    """Several nodes of one period driven from one task (simulated-time runtime)."""
+
+    def __init__(
+        self, clock: Clock, nodes: list[Node], period_s: float, phase_s: float = 0.0, name: str = "lockstep"
+    ) -> None:
+        if any(n.period_s != period_s for n in nodes):
+            raise ValueError("lockstep nodes must share one period")
+        self.clock, self.nodes, self.period_s, self.phase_s, self.name = clock, nodes, period_s, phase_s, name
+        self._task: asyncio.Task[None] | None = None
+        self.error: BaseException | None = None
+
+    async def __aenter__(self) -> Lockstep:
+        if self._task is None:
+            self._task = asyncio.create_task(self._guarded(), name=self.name)
+        return self
+
+    async def _guarded(self) -> None:
+        try:
+            await run_lockstep(self.clock, self.nodes, self.period_s, self.phase_s)
+        except asyncio.CancelledError:
+            raise
+        except BaseException as err:
+            self.error = err
+            raise
+
+    async def __aexit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        await self.stop()
+
+    async def stop(self) -> None:
+        """Cancel the task and wait for it; safe to call twice."""
+        task, self._task = self._task, None
+        if task is None:
+            return
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task

@@ -1,0 +1,46 @@
+"""Benchmarks that print figures (wall-clock numbers never go into assertions)."""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+from dbc.codec import default_codec
+from harness.sim import SimBench, run_in_sim_time
+
+
+def sim_run(seconds: float, interface: str = "wgsim") -> tuple[float, int]:
+    """Run the simulated-time bench for ``seconds`` of bench time; (wall s, frames sent)."""
+    default_codec()  # load the DBC outside the timed part
+
+    async def main() -> int:
+        async with SimBench(seed=1, start_pct=80.0, keep_frames=False, interface=interface) as bench:
+            bench.demand(80.0)
+            t = 0.0
+            k = 0
+            while t < seconds:
+                span = min(0.5, seconds - t)
+                bench.demand(25.0 if k % 2 else 80.0)
+                await bench.run_for(span)
+                t += span
+                k += 1
+            return sum(node.port.tx_count for node in bench.nodes)
+
+    start = time.perf_counter()
+    frames = run_in_sim_time(main)
+    return time.perf_counter() - start, frames
+
+
+def print_sim_perf(seconds: float, repeat: int, interface: str) -> None:
+    """Print the real-time factor of the simulated-time bench."""
+    walls: list[float] = []
+    frames = 0
+    for _ in range(max(1, repeat)):
+        wall, frames = sim_run(seconds, interface)
+        walls.append(wall)
+    best, median = min(walls), statistics.median(walls)
+    print(f"simulated-time bench, {seconds:g} s of bench time, interface {interface}, {len(walls)} run(s)")
+    print(f"frames on the bus per run: {frames} ({frames / seconds:.0f} per bench second)")
+    print(f"wall time: best {best:.3f} s, median {median:.3f} s")
+    print(f"real-time factor: best {seconds / best:.1f}x, median {seconds / median:.1f}x")
+    print(f"cost per 1 ms bench period: {best / seconds * 1e6 / 1000:.1f} us (best)")

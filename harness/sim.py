@@ -1,0 +1,203 @@
+"""The simulated-time bench: emulator, ECU and harness in one process.
+
+All three nodes run on one event loop and talk over a python-can bus, every
+exchange a DBC frame: by default ``wgsim``, the in-process interface of
+:mod:`harness.simbus`, or python-can's ``virtual`` on request.  On a
+:class:`~harness.clock.SimEventLoop` time is simulated: no wall-clock sleep
+anywhere, and the same seed gives the same frames, byte for byte.
+
+Use it from async code (pytest-asyncio with the simulated-time loop policy)::
+
+    async with SimBench(seed=1) as bench:
+        bench.engine(2400, 25)
+        bench.demand(80)
+        await bench.run_for(1.0)
+        t, pos = bench.trace.signal("Truth_Position")
+
+or synchronously with :func:`run_in_sim_time`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+from collections.abc import Awaitable, Callable
+from dataclasses import replace
+from pathlib import Path
+from types import TracebackType
+from typing import Any, TypeVar
+
+import can
+
+from dbc.codec import Codec, default_codec
+from dbc.errors import BenchError, ConfigError
+from ecu.app import Calibration, EcuConfig
+from ecu.node import EcuNode
+from emulator.engine import Engine
+from emulator.node import EmulatorNode
+from emulator.unit import Unit, draw_unit
+from harness.clock import LoopClock, SimEventLoop
+from harness.hil import HilNode
+from harness.node import Lockstep, Node
+from harness.recording import Recorder
+from harness.trace import Trace
+
+T = TypeVar("T")
+_channels = itertools.count(1)
+
+# the harness ticks half-way through a 1 ms period, after emulator and ECU
+PHASE_HIL_S = 0.0005
+
+
+class NodeFailedError(BenchError):
+    """A node's task ended with an exception during a run."""
+
+
+class SimBench:
+    """Emulator + ECU + harness on one in-process python-can bus."""
+
+    def __init__(
+        self,
+        *,
+        actuator: str = "electric",
+        seed: int | None = 1,
+        calibration: str = "eol",
+        ecu_config: EcuConfig | None = None,
+        engine_rpm: float = 2400.0,
+        throttle_pct: float = 25.0,
+        start_pct: float | None = None,
+        record: Path | str | None = None,
+        interface: str = "wgsim",
+        fault_injection: bool = False,
+        keep_frames: bool = True,
+        codec: Codec | None = None,
+    ) -> None:
+        if calibration not in ("eol", "nominal"):
+            raise ConfigError(f"calibration must be 'eol' or 'nominal', got {calibration!r}")
+        self.codec = codec or default_codec()
+        self.unit: Unit = draw_unit(seed)
+        self.seed = seed
+        self.actuator = actuator
+        cal = Calibration(*self.unit.stop_voltages(), source="eol") if calibration == "eol" else Calibration()
+        self.ecu_config = replace(ecu_config or EcuConfig(), calibration=cal)
+        self.interface = interface
+        self.fault_injection = fault_injection
+        self._engine0 = (engine_rpm, throttle_pct)
+        self._theta0 = (
+            None
+            if start_pct is None
+            else (self.unit.theta_open + (self.unit.theta_closed - self.unit.theta_open) * start_pct / 100.0)
+        )
+        self.recorder = Recorder(record, keep=keep_frames)
+        self._buses: list[can.BusABC] = []
+        self.nodes: list[Node] = []
+        self._drivers: list[Lockstep | Node] = []
+        self.emulator: EmulatorNode
+        self.ecu: EcuNode
+        self.hil: HilNode
+        self._trace: Trace | None = None
+
+    def _bus(self, channel: str, own: bool = False) -> can.BusABC:
+        kwargs: dict[str, Any] = {"interface": self.interface, "channel": channel}
+        if self.interface in ("virtual", "wgsim"):
+            kwargs.update(preserve_timestamps=True, receive_own_messages=own)
+        bus = can.Bus(**kwargs)
+        self._buses.append(bus)
+        return bus
+
+    async def __aenter__(self) -> SimBench:
+        clock = LoopClock()
+        channel = f"wgsim-{next(_channels)}"
+        codec = self.codec
+        engine = Engine(speed_rpm=self._engine0[0], throttle_pct=self._engine0[1])
+        self.emulator = EmulatorNode(
+            clock,
+            EmulatorNode.make_port(self._bus(channel), codec),
+            self.unit,
+            actuator=self.actuator,
+            noise_seed=self.seed or 0,
+            theta0=self._theta0,
+            engine=engine,
+            fault_injection=self.fault_injection,
+        )
+        self.ecu = EcuNode(clock, EcuNode.make_port(self._bus(channel), codec), self.ecu_config)
+        self.hil = HilNode(
+            clock, HilNode.make_port(self._bus(channel), codec, self.recorder), self.recorder, PHASE_HIL_S
+        )
+        self.hil.set_engine(*self._engine0)
+        # emulator then ECU in each 1 ms period: sensor sample, then the controller
+        self._drivers = [Lockstep(clock, [self.emulator, self.ecu], 0.001, name="plant+ecu"), self.hil]
+        self.nodes = [self.emulator, self.ecu, self.hil]
+        for driver in self._drivers:
+            await driver.__aenter__()
+        return self
+
+    async def __aexit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        await self.close()
+
+    async def close(self) -> None:
+        """Stop the nodes, close the recording and the buses; safe to call twice."""
+        errors: list[BaseException] = []
+        for driver in reversed(self._drivers):
+            try:
+                await driver.stop()
+            except Exception as err:  # a node that died: report after cleaning up
+                errors.append(err)
+        self._drivers = []
+        self.recorder.close()
+        for bus in self._buses:
+            bus.shutdown()
+        self._buses = []
+        if errors:
+            raise NodeFailedError(f"node failed: {errors[0]!r}") from errors[0]
+
+    # --- the scenario API -------------------------------------------------------
+    async def run_for(self, seconds: float) -> None:
+        """Let the bench run for ``seconds`` (simulated in a SimEventLoop)."""
+        if seconds < 0:
+            raise ConfigError("run_for needs a duration >= 0")
+        await asyncio.sleep(seconds)
+        for driver in self._drivers:
+            if driver.error is not None:
+                raise NodeFailedError(f"{driver.name} failed: {driver.error!r}") from driver.error
+        self._trace = None
+
+    def demand(self, position_pct: float) -> None:
+        """Closed-loop position demand (sent in the next WG_Demand)."""
+        self.hil.set_demand(position_pct)
+
+    def open_loop(self, duty_pct: float) -> None:
+        """Open-loop duty (identification runs)."""
+        self.hil.set_open_loop(duty_pct)
+
+    def standby(self) -> None:
+        """Position control off."""
+        self.hil.set_standby()
+
+    def engine(self, speed_rpm: float, throttle_pct: float, ramp_rpm_s: float = 0.0) -> None:
+        """Engine operating point (sent in the next HIL_EngineCmd)."""
+        self.hil.set_engine(speed_rpm, throttle_pct, ramp_rpm_s)
+
+    @property
+    def now(self) -> float:
+        """Current bench time in seconds."""
+        return asyncio.get_running_loop().time()
+
+    @property
+    def trace(self) -> Trace:
+        """Every frame so far, decodable by signal name."""
+        if self._trace is None:
+            self._trace = Trace(self.codec, list(self.recorder.frames))
+        return self._trace
+
+
+def run_in_sim_time(main: Callable[[], Awaitable[T]]) -> T:
+    """Run ``main()`` to completion on a fresh simulated-time loop."""
+    loop = SimEventLoop()
+    try:
+        return loop.run_until_complete(main())
+    finally:
+        loop.run_until_complete(loop.shutdown_asyncgens())
+        loop.close()
