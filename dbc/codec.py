@@ -178,7 +178,7 @@ class Codec:
         decoded = spec.message.decode(bytes(data), decode_choices=False, scaling=True)
         if not isinstance(decoded, dict):
             return None  # container messages are not part of this DBC
-        signals: dict[str, float] = dict(decoded)
+        signals: dict[str, float] = dict(decoded)  # type: ignore[arg-type]  # all signals are numeric
         for key, (low, high) in spec.ranges.items():
             if not low - 1e-9 <= signals[key] <= high + 1e-9:
                 return None

@@ -1,0 +1,33 @@
+"""Shared test configuration.
+
+Async tests run in **simulated time** by default: pytest-asyncio builds their
+loop with :class:`harness.clock.SimEventLoop`, so ``await asyncio.sleep(1)``
+or ``bench.run_for(1)`` costs CPU, not wall time, and is deterministic.
+Tests marked ``realtime`` get an ordinary loop instead.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Iterator, Mapping
+from typing import Any
+
+import pytest
+
+from harness.clock import SimEventLoop
+from harness.simbus import SimBus
+
+
+def pytest_asyncio_loop_factories(config: pytest.Config, item: pytest.Item) -> Mapping[str, Any]:
+    if item.get_closest_marker("realtime") is not None:
+        return {"realtime": asyncio.SelectorEventLoop}
+    return {"sim": SimEventLoop}
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_sim_buses() -> Iterator[None]:
+    """No in-process bus outlives the test that opened it."""
+    yield
+    leaked = {name: len(peers) for name, peers in SimBus._channels.items() if peers}
+    SimBus._channels.clear()
+    assert not leaked, f"in-process buses left open: {leaked}"
