@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from dbc.errors import ConfigError
-from ecu.registry import make_controller
+from ecu.registry import DEFAULT_CONTROLLER, make_controller
 
 
 class Mode(enum.IntEnum):
@@ -62,7 +62,8 @@ class Calibration:
 class EcuConfig:
     """What the ECU is flashed with."""
 
-    controller: str = "lqr"
+    controller: str | None = None  # None: DEFAULT_CONTROLLER of the actuator
+    actuator: str = "electric"
     controller_params: Any = None
     calibration: Calibration = Calibration()
     feedback_timeout_s: float = 0.02  # 20 feedback periods
@@ -74,7 +75,10 @@ class EcuApp:
 
     def __init__(self, config: EcuConfig | None = None) -> None:
         self.cfg = cfg = config or EcuConfig()
-        self.controller = make_controller(cfg.controller, cfg.controller_params)
+        name = cfg.controller or DEFAULT_CONTROLLER.get(cfg.actuator)
+        if name is None:
+            raise ConfigError(f"no default controller for actuator {cfg.actuator!r}")
+        self.controller = make_controller(name, cfg.controller_params)
         self.calibration = cfg.calibration
         self.mode = Mode.INIT
         self.demand_mode = DemandMode.STANDBY

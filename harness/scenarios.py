@@ -166,7 +166,7 @@ async def run_scenario_async(
 ) -> ScenarioResult:
     """Run ``scenario`` on a new :class:`SimBench` in the running (simulated-time) loop."""
     cfg = EcuConfig(
-        controller=scenario.controller or _default_controller(scenario.actuator),
+        controller=scenario.controller,
         controller_params=scenario.controller_params,
     )
     async with SimBench(
@@ -191,12 +191,3 @@ def run_scenario(
     """Run a scenario to completion in simulated time (synchronous entry point)."""
     scenario = get(name_or_scenario) if isinstance(name_or_scenario, str) else name_or_scenario
     return run_in_sim_time(lambda: run_scenario_async(scenario, seed, record, **bench_kwargs))
-
-
-def _default_controller(actuator: str) -> str:
-    from ecu.registry import DEFAULT_CONTROLLER
-
-    try:
-        return DEFAULT_CONTROLLER[actuator]
-    except KeyError:
-        raise ConfigError(f"no default controller for actuator {actuator!r}") from None

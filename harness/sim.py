@@ -79,7 +79,7 @@ class SimBench:
         self.seed = seed
         self.actuator = actuator
         cal = Calibration(*self.unit.stop_voltages(), source="eol") if calibration == "eol" else Calibration()
-        self.ecu_config = replace(ecu_config or EcuConfig(), calibration=cal)
+        self.ecu_config = replace(ecu_config or EcuConfig(), calibration=cal, actuator=actuator)
         self.interface = interface
         self.fault_injection = fault_injection
         self._engine0 = (engine_rpm, throttle_pct)

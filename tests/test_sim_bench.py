@@ -73,8 +73,8 @@ def test_same_seed_same_log_bytes(tmp_path) -> None:
 
 def test_truth_and_ecu_estimate_agree_at_rest() -> None:
     result = run_scenario("fig14", seed=2)
-    t_true, y_true = result.trace.window("Truth_Position", 1.2, 1.5)
-    t_est, y_est = result.trace.window("Status_Position", 1.2, 1.5)
+    _, y_true = result.trace.window("Truth_Position", 1.2, 1.5)
+    _, y_est = result.trace.window("Status_Position", 1.2, 1.5)
     assert y_true.size > 20 and y_est.size > 20
     # EOL calibration: the ECU's position equals the truth to within sensor noise and ADC steps
     np.testing.assert_allclose(np.mean(y_est), np.mean(y_true), atol=0.15)
