@@ -143,9 +143,9 @@ class Codec:
             if key not in spec.ranges or key in (spec.crc_signal, spec.counter_signal):
                 raise EncodeError(f"{name}: unknown signals {[key]}")
             low, high = spec.ranges[key]
-            if not low <= value <= high:  # also false for NaN
+            if not low - 1e-9 <= value <= high + 1e-9:  # as the fast path; also false for NaN
                 raise EncodeError(f"{name}.{key}: {value!r} outside [{low}, {high}]")
-            full[key] = value
+            full[key] = min(max(value, low), high)  # cantools' strict check has no tolerance
         if len(full) != len(spec.ranges):
             missing = sorted(set(spec.app_signals) - set(values))
             raise EncodeError(f"{name}: missing signal {missing[0]!r}")
@@ -212,7 +212,7 @@ class Receiver:
         status, lost = seq.check(decoded.counter)
         if status is E2EStatus.OK:
             return decoded._replace(lost=lost) if lost else decoded
-        return decoded._replace(status=status)
+        return decoded._replace(status=status, signals=_EMPTY)
 
 
 @cache

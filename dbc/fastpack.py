@@ -70,7 +70,10 @@ class FastPacker:
                 continue
             app.append(s.name)
             enc.append(f"        v{i} = values[{s.name!r}]")
-            enc.append(f"        if not lo{i} <= v{i} <= hi{i}:")  # also catches NaN
+            # the limits with a 1e-9 tolerance, so that a value computed from the
+            # extreme raw step (65535 * 0.0001 = 6.5535000000000005) is accepted;
+            # the comparison is also false for NaN
+            enc.append(f"        if not lo{i} - 1e-9 <= v{i} <= hi{i} + 1e-9:")
             enc.append(f"            raise EncodeError(f'{self.name}.{s.name}: {{v{i}!r}} outside [{low}, {high}]')")
             raw = f"v{i}" if identity else f"round((v{i} - of{i}) / sc{i})"
             if identity:

@@ -1,0 +1,222 @@
+"""The DBC contract: round trips, the fast codec against cantools, CRC and E2E."""
+
+from __future__ import annotations
+
+import math
+
+import cantools
+import crc
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dbc import DBC_PATH, Codec, E2EStatus, EncodeError, Receiver, crc8_j1850, default_codec, e2e_crc
+from dbc.e2e import SequenceCheck
+
+CODEC = default_codec()
+REFERENCE = Codec(fast=False)  # cantools for every message: the reference
+NAMES = sorted(CODEC.specs)
+
+
+def _physical(spec_name: str) -> st.SearchStrategy[dict[str, float]]:
+    """Physical values on the signal's raw grid, anywhere in its DBC range."""
+    msg = CODEC.spec(spec_name).message
+    fields = {}
+    for sig in msg.signals:
+        if sig.name in (CODEC.spec(spec_name).crc_signal, CODEC.spec(spec_name).counter_signal):
+            continue
+        scale, offset = sig.conversion.scale, sig.conversion.offset
+        lo = math.ceil((sig.minimum - offset) / scale - 1e-9)
+        hi = math.floor((sig.maximum - offset) / scale + 1e-9)
+        fields[sig.name] = st.integers(lo, hi).map(lambda r, s=scale, o=offset: r * s + o)
+    return st.fixed_dictionaries(fields)
+
+
+@st.composite
+def message_and_values(draw: st.DrawFn) -> tuple[str, dict[str, float], int]:
+    name = draw(st.sampled_from(NAMES))
+    return name, draw(_physical(name)), draw(st.integers(0, 15))
+
+
+def test_database_is_the_whole_catalogue() -> None:
+    db = cantools.database.load_file(str(DBC_PATH))
+    names = {m.name for m in db.messages}
+    assert {
+        "ENG_Status",
+        "WG_Demand",
+        "WG_Command",
+        "WG_Feedback",
+        "ECU_Status",
+        "HIL_FaultInject",
+        "HIL_Truth",
+    } <= names
+    assert {n.name for n in db.nodes} == {"ECU", "ACT", "ENG", "HIL"}
+    for m in db.messages:
+        assert not m.is_extended_frame and m.frame_id < 0x800 and m.length <= 8
+    assert db.get_message_by_name("WG_Command").cycle_time == 1
+    assert db.get_message_by_name("WG_Feedback").cycle_time == 1
+    for name in ("ENG_Status", "WG_Demand", "ECU_Status"):
+        assert db.get_message_by_name(name).cycle_time == 10
+    assert db.dbc.attributes["Baudrate"].value == 500000
+    # position feedback at <= 5 mV resolution
+    assert db.get_message_by_name("WG_Feedback").get_signal_by_name("Feedback_SensorVoltage").scale <= 0.005
+    # every enum has a value table
+    status = db.get_message_by_name("ECU_Status").get_signal_by_name("Status_Mode")
+    assert status.choices and status.choices[3] == "POSITION_CONTROL"
+
+
+def test_every_message_is_e2e_protected_with_a_distinct_data_id() -> None:
+    data_ids = [s.data_id for s in CODEC.specs.values()]
+    assert len(set(data_ids)) == len(data_ids)
+    for spec in CODEC.specs.values():
+        sig = {s.name: s for s in spec.message.signals}
+        assert (sig[spec.crc_signal].start, sig[spec.crc_signal].length) == (0, 8)
+        assert (sig[spec.counter_signal].start, sig[spec.counter_signal].length) == (8, 4)
+
+
+@settings(max_examples=600, deadline=None)
+@given(message_and_values())
+def test_round_trip_and_fast_codec_equals_cantools(case: tuple[str, dict[str, float], int]) -> None:
+    name, values, counter = case
+    fid, fast = CODEC.encode(name, values, counter)
+    _, ref = REFERENCE.encode(name, values, counter)
+    assert fast == ref
+    # decoding with either path gives the values back
+    for codec in (CODEC, REFERENCE):
+        decoded = codec.decode(fid, fast)
+        assert decoded.status is E2EStatus.OK and decoded.name == name and decoded.counter == counter
+        for key, value in values.items():
+            assert decoded.signals[key] == pytest.approx(value, abs=1e-9)
+    # and the same as plain cantools' decode of the same bytes
+    plain = CODEC.spec(name).message.decode(fast, decode_choices=False)
+    assert CODEC.decode(fid, fast).signals == pytest.approx(plain)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_encode_rejects_non_finite(bad: float) -> None:
+    with pytest.raises(EncodeError, match="Command_Duty"):
+        CODEC.encode("WG_Command", {"Command_Mode": 1, "Command_Duty": bad}, 0)
+    with pytest.raises(EncodeError, match="Command_Duty"):
+        REFERENCE.encode("WG_Command", {"Command_Mode": 1, "Command_Duty": bad}, 0)
+
+
+@pytest.mark.parametrize("codec", [CODEC, REFERENCE], ids=["fast", "cantools"])
+def test_encode_rejects_out_of_range_missing_and_unknown(codec: Codec) -> None:
+    with pytest.raises(EncodeError, match=r"outside \[0.0, 100.0\]"):
+        codec.encode("WG_Command", {"Command_Mode": 1, "Command_Duty": 100.5}, 0)
+    with pytest.raises(EncodeError, match="missing signal 'Command_Duty'"):
+        codec.encode("WG_Command", {"Command_Mode": 1}, 0)
+    with pytest.raises(EncodeError, match="unknown signals"):
+        codec.encode("WG_Command", {"Command_Mode": 1, "Command_Duty": 5.0, "Command_Bogus": 1}, 0)
+    with pytest.raises(KeyError, match="no message"):
+        codec.encode("NoSuchMessage", {}, 0)
+    # the limits themselves are accepted
+    codec.encode("WG_Command", {"Command_Mode": 0, "Command_Duty": 0.0}, 0)
+    codec.encode("WG_Command", {"Command_Mode": 1, "Command_Duty": 100.0}, 15)
+
+
+# AUTOSAR SWS CRC Library, Crc_CalculateCRC8 (SAE J1850, init 0xFF, xor 0xFF) check values
+AUTOSAR_VECTORS = [
+    (bytes.fromhex("00000000"), 0x59),
+    (bytes.fromhex("F20183"), 0x37),
+    (bytes.fromhex("0FAA0055"), 0x79),
+    (bytes.fromhex("00FF5511"), 0xB8),
+    (bytes.fromhex("332255AABBCCDDEEFF"), 0xCB),
+    (bytes.fromhex("926B55"), 0x8C),
+    (bytes.fromhex("FFFFFFFF"), 0x74),
+    (b"123456789", 0x4B),
+]
+
+
+@pytest.mark.parametrize(("data", "expected"), AUTOSAR_VECTORS)
+def test_crc8_known_answers(data: bytes, expected: int) -> None:
+    assert crc8_j1850(data) == expected
+
+
+@given(st.binary(min_size=0, max_size=16))
+def test_crc8_table_equals_the_crc_library(data: bytes) -> None:
+    assert crc8_j1850(data) == crc.Calculator(crc.Crc8.SAEJ1850).checksum(data)
+
+
+def test_e2e_crc_covers_the_data_id() -> None:
+    payload = bytes([0, 0x12, 0x34, 0x56])
+    assert e2e_crc(0x1100, payload) != e2e_crc(0x1200, payload)
+    assert e2e_crc(0x1100, payload) == crc8_j1850(bytes([0x00, 0x11, 0x12, 0x34, 0x56]))
+
+
+def _sample_frames() -> list[tuple[int, bytes]]:
+    frames = []
+    for name in NAMES:
+        spec = CODEC.spec(name)
+        values = {}
+        for sig in spec.message.signals:
+            if sig.name in (spec.crc_signal, spec.counter_signal):
+                continue
+            values[sig.name] = sig.minimum if sig.minimum is not None and sig.minimum > 0 else 0
+        frames.append(CODEC.encode(name, values, 5))
+    return frames
+
+
+@pytest.mark.parametrize(("fid", "data"), _sample_frames(), ids=NAMES)
+def test_every_single_bit_flip_is_detected(fid: int, data: bytes) -> None:
+    for bit in range(len(data) * 8):
+        corrupted = bytearray(data)
+        corrupted[bit // 8] ^= 1 << (bit % 8)
+        assert CODEC.decode(fid, corrupted).status is E2EStatus.WRONG_CRC, f"bit {bit}"
+
+
+def test_counter_supervision() -> None:
+    rx = Receiver(CODEC, ("WG_Command",))
+
+    def frame(counter: int) -> tuple[int, bytes]:
+        return CODEC.encode("WG_Command", {"Command_Mode": 1, "Command_Duty": 50.0}, counter)
+
+    assert rx.decode(*frame(14)).status is E2EStatus.OK  # first frame: accepted
+    assert rx.decode(*frame(15)).status is E2EStatus.OK
+    repeated = rx.decode(*frame(15))
+    assert repeated.status is E2EStatus.REPEATED and repeated.signals == {}
+    wrapped = rx.decode(*frame(0))  # 15 -> 0 wraps
+    assert wrapped.status is E2EStatus.OK and wrapped.lost == 0
+    gap = rx.decode(*frame(3))  # 1 and 2 lost: still accepted, counted
+    assert gap.status is E2EStatus.OK and gap.lost == 2
+    jump = rx.decode(*frame(10))
+    assert jump.status is E2EStatus.WRONG_SEQUENCE
+    assert rx.decode(*frame(11)).status is E2EStatus.OK  # re-synchronised
+
+
+def test_decode_never_raises_on_bus_garbage() -> None:
+    fid, data = CODEC.encode(
+        "WG_Feedback",
+        dict.fromkeys(
+            [
+                "Feedback_OverTemp",
+                "Feedback_MotorFault",
+                "Feedback_CommandTimeout",
+                "Feedback_SupplyLow",
+                "Feedback_SensorVoltage",
+                "Feedback_MotorCurrent",
+            ],
+            0,
+        )
+        | {"Feedback_Temperature": 20},
+        1,
+    )
+    assert CODEC.decode(fid, data[:-1]).status is E2EStatus.WRONG_LENGTH
+    assert CODEC.decode(fid, data + b"\x00").status is E2EStatus.WRONG_LENGTH
+    assert CODEC.decode(0x7FF, data).status is E2EStatus.UNKNOWN_ID
+    assert CODEC.decode(fid, b"").status is E2EStatus.WRONG_LENGTH
+
+
+def test_out_of_range_raw_value_with_valid_crc_is_rejected() -> None:
+    # Command_Duty raw 0xFFFF = 655.35 %: a sender bug, CRC correct
+    spec = CODEC.spec("WG_Command")
+    payload = bytearray([0, 0x13, 0xFF, 0xFF])
+    payload[0] = e2e_crc(spec.data_id, payload)
+    for codec in (CODEC, REFERENCE):
+        assert codec.decode(spec.frame_id, payload).status is E2EStatus.OUT_OF_RANGE
+
+
+def test_sequence_check_max_delta_is_configurable() -> None:
+    seq = SequenceCheck(max_delta=1)
+    assert seq.check(0) == (E2EStatus.OK, 0)
+    assert seq.check(2)[0] is E2EStatus.WRONG_SEQUENCE
