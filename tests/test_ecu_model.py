@@ -93,7 +93,7 @@ def test_scalar_kalman_equals_filterpy() -> None:
 
 def test_observer_converges_to_the_true_state() -> None:
     """Simulate eq. (4) exactly; from a wrong start the estimate locks on to speed and position."""
-    A, B, C = continuous_model(P.K_motor, P.T_motor)
+    A, B, _ = continuous_model(P.K_motor, P.T_motor)
     F, G = zoh(A, B, P.Ts)
     _, obs = _observer_pair()  # starts at 40 %, speed 0
     rng = np.random.default_rng(11)
