@@ -60,6 +60,7 @@ class ElectricParams:
     seat_force_n_per_pct: float = 12.0
     seal_threshold_n: float = 40.0
     dt_internal_s: float = 1e-4  # 10 kHz integration
+    impact_debounce_s: float = 0.02  # contacts closer than this are one impact and its bounces
     supply_v: float = 12.0
     winding_ohm: float = 1.2
     thermal_r_k_per_w: float = 1.5
@@ -107,7 +108,9 @@ class ElectricActuator:
         self.pulsation_phase = 0.0
         self.pulsation_hz = 0.0
         self.in_contact = 0  # 0 none, 1 open stop, 2 closed stop
-        self.impact_speed = 0.0  # %/s at the latest stop contact
+        self.impact_speed = 0.0  # %/s at the latest stop impact (bounces included in it)
+        self.impacts = 0  # stop contacts, bounces counted
+        self._left_contact_t = -1.0
         self.seat_force_n = 0.0
         self.current_a = 0.0
         self.winding_c = params.ambient_c
@@ -192,7 +195,9 @@ class ElectricActuator:
         contact = self.in_contact
         seat = 0.0
         jammed = self.jammed
+        t_local = self.t
         for _ in range(n):
+            t_local += dt
             closure = (theta - lo) * inv_span
             if closure > 1.0:
                 closure = 1.0
@@ -207,17 +212,18 @@ class ElectricActuator:
                     seat = -f
                 if contact != 2:
                     contact = 2
-                    self.impact_speed = abs(omega)
+                    self._impact(abs(omega), t_local)
             elif theta < lo:
                 f = k_stop * (lo - theta) - c_stop * omega
                 if f > 0.0:
                     net += f
                 if contact != 1:
                     contact = 1
-                    self.impact_speed = abs(omega)
+                    self._impact(abs(omega), t_local)
             elif contact:
                 contact = 0
                 seat = 0.0
+                self._left_contact_t = t_local
             if jammed:
                 omega = 0.0
                 continue
@@ -235,6 +241,15 @@ class ElectricActuator:
         self.pulsation_phase = (phase + w_dt * n) % (2.0 * math.pi)
         self.in_contact = contact
         self.seat_force_n = seat * p.seat_force_n_per_pct if contact == 2 else 0.0
+
+    def _impact(self, speed: float, t: float) -> None:
+        # bounces within a few ms belong to the impact that caused them: the
+        # figure of an impact is its first (largest) contact speed
+        if t - self._left_contact_t > self.p.impact_debounce_s:
+            self.impact_speed = speed
+        else:
+            self.impact_speed = max(self.impact_speed, speed)
+        self.impacts += 1
 
     def _slow_update(self, dt_s: float) -> None:
         # motor current from the H-bridge voltage minus back-EMF; winding

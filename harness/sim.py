@@ -96,6 +96,7 @@ class SimBench:
         self.ecu: EcuNode
         self.hil: HilNode
         self._trace: Trace | None = None
+        self.channel = ""  # the in-process bus channel, known once entered
 
     def _bus(self, channel: str, own: bool = False) -> can.BusABC:
         kwargs: dict[str, Any] = {"interface": self.interface, "channel": channel}
@@ -107,7 +108,7 @@ class SimBench:
 
     async def __aenter__(self) -> SimBench:
         clock = LoopClock()
-        channel = f"wgsim-{next(_channels)}"
+        channel = self.channel = f"wgsim-{next(_channels)}"
         codec = self.codec
         engine = Engine(speed_rpm=self._engine0[0], throttle_pct=self._engine0[1])
         self.emulator = EmulatorNode(

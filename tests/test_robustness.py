@@ -1,0 +1,82 @@
+"""A node never dies on a bad frame: it counts it and carries on."""
+
+from __future__ import annotations
+
+import can
+import pytest
+
+from dbc import default_codec
+from dbc.e2e import e2e_crc
+from harness.sim import SimBench
+
+CODEC = default_codec()
+
+
+def _feedback(counter: int, voltage: float = 2.5) -> bytes:
+    values = dict.fromkeys(
+        ["Feedback_OverTemp", "Feedback_MotorFault", "Feedback_CommandTimeout", "Feedback_SupplyLow"], 0
+    ) | {"Feedback_SensorVoltage": voltage, "Feedback_MotorCurrent": 0.0, "Feedback_Temperature": 60}
+    return CODEC.encode("WG_Feedback", values, counter)[1]
+
+
+@pytest.mark.asyncio
+async def test_bad_frames_are_counted_and_the_loop_keeps_running() -> None:
+    async with SimBench(seed=1, start_pct=50.0) as bench:
+        bench.demand(50.0)
+        await bench.run_for(0.2)
+        intruder = can.Bus(interface="wgsim", channel=bench.channel)
+        try:
+            fb_id = CODEC.spec("WG_Feedback").frame_id
+            good = bytearray(_feedback(3))
+            bad_crc = bytearray(good)
+            bad_crc[3] ^= 0x10
+            frames = [
+                can.Message(arbitration_id=fb_id, data=bad_crc, is_extended_id=False),
+                can.Message(arbitration_id=fb_id, data=good[:4], is_extended_id=False),  # wrong length
+                can.Message(arbitration_id=0x7EE, data=b"\x01\x02", is_extended_id=False),  # unknown ID
+                can.Message(arbitration_id=fb_id, data=good, is_extended_id=True),  # extended ID
+                can.Message(arbitration_id=fb_id, is_remote_frame=True, dlc=6, is_extended_id=False),
+                can.Message(is_error_frame=True, arbitration_id=0, is_extended_id=False),
+            ]
+            for msg in frames:
+                intruder.send(msg)
+            await bench.run_for(0.2)
+        finally:
+            intruder.shutdown()
+        stats = bench.ecu.port.stats
+        fb = stats.counters("WG_Feedback")
+        assert fb.crc_errors == 1
+        assert fb.length_errors == 1
+        assert stats.unknown_id >= 1
+        assert stats.malformed == 3
+        # still controlling: feedback keeps arriving and the position holds
+        assert fb.ok >= 390
+        _, y = bench.trace.window("Truth_Position", 0.3, 0.4)
+        assert y.size and abs(y.mean() - 50.0) < 0.5
+        # the ECU reports what it rejected on the bus (ECU_RxStats, round robin every 100 ms)
+        await bench.run_for(0.5)
+        _, values = bench.trace.message("ECU_RxStats")
+        rows = values["RxStats_Message"] == 0  # WG_Feedback
+        assert values["RxStats_CrcErrors"][rows].max() == 1
+
+
+@pytest.mark.asyncio
+async def test_a_forged_frame_with_a_wrong_data_id_is_rejected() -> None:
+    """Same bytes layout, CRC computed with another message's Data ID: WRONG_CRC, not accepted."""
+    async with SimBench(seed=1, start_pct=50.0) as bench:
+        bench.demand(50.0)
+        await bench.run_for(0.1)
+        intruder = can.Bus(interface="wgsim", channel=bench.channel)
+        try:
+            data = bytearray(_feedback(9, voltage=0.3))  # would read as "fully closed"
+            data[0] = e2e_crc(CODEC.spec("WG_Command").data_id, data)
+            for _ in range(20):
+                intruder.send(
+                    can.Message(arbitration_id=CODEC.spec("WG_Feedback").frame_id, data=data, is_extended_id=False)
+                )
+            await bench.run_for(0.1)
+        finally:
+            intruder.shutdown()
+        assert bench.ecu.port.stats.counters("WG_Feedback").crc_errors == 20
+        _, y = bench.trace.window("Truth_Position", 0.15, 0.2)
+        assert abs(y.mean() - 50.0) < 0.5
