@@ -1,0 +1,72 @@
+"""The ``wgbench`` command line: output, exit codes, one-line errors."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import pytest
+
+from harness.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_scenarios_lists_the_paper_figures(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["scenarios"]) == 0
+    out = capsys.readouterr().out
+    for name in ("fig14", "fig15", "fig16"):
+        assert name in out
+
+
+def test_run_prints_metrics_and_writes_a_candump_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    log = tmp_path / "fig14.log"
+    assert main(["run", "fig14", "--seed", "2", "--log", str(log)]) == 0
+    out = capsys.readouterr().out
+    assert "PASS" in out and "FAIL" not in out
+    assert "80.0 ->  25.0" in out
+    frames = list(can.LogReader(str(log)))
+    assert len(frames) > 3000
+    assert {0x110, 0x120, 0x200, 0x210, 0x300, 0x610} <= {m.arbitration_id for m in frames}
+    assert frames[-1].timestamp == pytest.approx(1.5, abs=0.011)  # simulated time in the log
+    first = log.read_text().splitlines()[0]
+    assert first.startswith("(") and " vcan0 " in first  # candump -L format
+
+
+def test_unknown_scenario_is_one_clear_line() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "harness.cli", "run", "no-such-scenario"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines() == [
+        "wgbench run: error: unknown scenario 'no-such-scenario'; `wgbench scenarios` lists them"
+    ]
+    assert "Traceback" not in proc.stderr
+
+
+def test_unwritable_log_is_one_clear_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "fig14", "--log", str(tmp_path / "missing-dir" / "x.log")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("wgbench run: error: cannot record to")
+
+
+def test_plot_is_written(tmp_path: Path) -> None:
+    png = tmp_path / "fig15.png"
+    assert main(["run", "fig15", "--plot", str(png)]) == 0
+    data = png.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
+
+
+def test_perf_prints_the_real_time_factor(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["perf", "--seconds", "0.5", "--repeat", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "real-time factor" in out
+    frames = re.search(r"frames on the bus per run: (\d+)", out)
+    assert frames and int(frames.group(1)) == pytest.approx(1280, abs=20)  # 2.56 frames per ms
