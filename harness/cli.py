@@ -115,6 +115,22 @@ def _perf(args: argparse.Namespace) -> int:
     return 0
 
 
+def _identify_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seed", type=int, default=1, help="actuator unit (default 1)")
+
+
+@command("identify", "identify eq. (1) from square PWM pulses and report its model fit (eq. 2)", _identify_args)
+def _identify(args: argparse.Namespace) -> int:
+    from harness.ident import identify
+
+    r = identify(args.seed)
+    print(f"unit {args.seed}, open-loop square pulses through WG_Demand (engine off)")
+    print(f"K_motor = {r.K_motor:.2f} %/s per % PWM (negative: above 50 % opens)")
+    print(f"T_motor = {r.T_motor * 1e3:.1f} ms, L_motor = {r.L_motor * 1e3:.0f} ms")
+    print(f"model fit (eq. 2): identification data {r.fit_ident_pct:.2f} %, validation data {r.fit_valid_pct:.2f} %")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every registered subcommand."""
     parser = argparse.ArgumentParser(prog="wgbench", description="Wastegate position-control CAN bench")

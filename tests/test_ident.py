@@ -1,0 +1,37 @@
+"""Identification of eq. (1) from square pulses and its model fit (eq. 2), as in the paper's fig. 1."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ecu.model import continuous_model, zoh
+from harness.ident import TS, identify, simulate
+
+
+def test_simulate_equals_the_state_space_recursion() -> None:
+    rng = np.random.default_rng(4)
+    duty = 50.0 + rng.uniform(-10, 10, 400)
+    A, B, _ = continuous_model(-20.0, 0.025)
+    F, G = zoh(A, B, TS)
+    x = np.array([0.0, 30.0])
+    ref = []
+    u = np.concatenate([np.zeros(7), duty - 50.0])
+    for k in range(duty.size):
+        ref.append(x[1])
+        x = F @ x + G[:, 0] * u[k]
+    np.testing.assert_allclose(simulate(-20.0, 0.025, 7, duty, 30.0), ref, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_identified_model_fits_like_the_papers(seed: int) -> None:
+    r = identify(seed)
+    assert r.K_motor < 0
+    # effective gain: below the unit's motor gain (20 +- 5 %), friction takes its share of each pulse
+    assert 8.0 < -r.K_motor < 21.0
+    assert 0.005 < r.T_motor < 0.05
+    # the 19 ms dead time plus up to a sample of frame alignment each way
+    assert 0.018 <= r.L_motor <= 0.026
+    # paper, fig. 1: 89.88 % on validation data
+    assert r.fit_ident_pct > 90.0
+    assert r.fit_valid_pct > 85.0
