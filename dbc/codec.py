@@ -196,23 +196,41 @@ class Receiver:
         self.codec = codec
         wanted = names if names is not None else tuple(codec.specs)
         self._seq = {codec.spec(n).frame_id: SequenceCheck(max_delta) for n in wanted}
+        self._rx = {codec.spec(n).frame_id: (codec.spec(n), self._seq[codec.spec(n).frame_id]) for n in wanted}
 
     def accepts(self, frame_id: int) -> bool:
         """Whether this receiver listens to ``frame_id``."""
         return frame_id in self._seq
 
     def decode(self, frame_id: int, data: bytes | bytearray) -> Decoded:
-        """Decode and supervise the counter; never raises for bus data."""
-        seq = self._seq.get(frame_id)
-        if seq is None:
+        """Decode and supervise the counter; never raises for bus data.
+
+        The same checks as :meth:`Codec.decode` in the same order, written
+        out here because this is every node's per-frame hot path.
+        """
+        entry = self._rx.get(frame_id)
+        if entry is None:
             return Decoded(None, _EMPTY, E2EStatus.UNKNOWN_ID)
-        decoded = self.codec.decode(frame_id, data)
-        if decoded.status is not E2EStatus.OK:
-            return decoded
-        status, lost = seq.check(decoded.counter)
+        spec, seq = entry
+        if spec.packer is None:
+            decoded = self.codec.decode(frame_id, data)
+            if decoded.status is not E2EStatus.OK:
+                return decoded
+            signals = decoded.signals
+        else:
+            if len(data) != spec.length:
+                return Decoded(spec.name, _EMPTY, E2EStatus.WRONG_LENGTH)
+            if e2e_crc(spec.data_id, data) != data[0]:
+                return Decoded(spec.name, _EMPTY, E2EStatus.WRONG_CRC)
+            unpacked = spec.packer.decode(data)
+            if unpacked is None:
+                return Decoded(spec.name, _EMPTY, E2EStatus.OUT_OF_RANGE, data[1] & 0x0F)
+            signals = unpacked
+        counter = data[1] & 0x0F
+        status, lost = seq.check(counter)
         if status is E2EStatus.OK:
-            return decoded._replace(lost=lost) if lost else decoded
-        return decoded._replace(status=status, signals=_EMPTY)
+            return Decoded(spec.name, signals, status, counter, lost)
+        return Decoded(spec.name, _EMPTY, status, counter)
 
 
 @cache

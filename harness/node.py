@@ -199,35 +199,40 @@ def publish_loop_stats(port: BusPort, message: str, prefix: str, stats: LoopStat
 async def run_lockstep(clock: Clock, nodes: list[Node], period_s: float, phase_s: float = 0.0) -> None:
     """Tick ``nodes`` in list order at ``t0 + phase + k * period`` until cancelled.
 
-    This is the periodic driver of every node: one node per task in real
-    time (:meth:`Node.run`); in simulated time the runtime may drive nodes
-    that share a period from one task, in the fixed order sensor sample ->
-    controller, which is both deterministic and one timer wake-up per period
-    instead of one per node.  A tick that starts a period or more late skips
-    the missed deadlines (counted), it does not burst to catch up.
+    The periodic driver of a node in real time (:meth:`Node.run`, one node
+    per task).  A tick that starts a period or more late skips the missed
+    deadlines (counted), it does not burst to catch up.
     """
     t0 = clock.now() + phase_s
     k = 0
     while True:
-        due = t0 + k * period_s
-        await clock.sleep_until(due)
-        now = clock.now()
-        lateness = now - due
-        if lateness >= period_s:
-            missed = int(lateness / period_s)
-            k += missed
-        else:
-            missed = 0
-        for node in nodes:
-            node.loop_stats.record(lateness)
-            node.loop_stats.skipped += missed
-            node.k = k
-            node.tick(now)
-        k += 1
+        await clock.sleep_until(t0 + k * period_s)
+        k = _tick_all(nodes, t0, k, period_s, clock.now()) + 1
+
+
+def _tick_all(nodes: list[Node], t0: float, k: int, period_s: float, now: float) -> int:
+    """Run one period of ``nodes`` at ``now`` for deadline ``k``; returns the deadline index used."""
+    lateness = now - (t0 + k * period_s)
+    missed = int(lateness / period_s) if lateness >= period_s else 0
+    k += missed
+    for node in nodes:
+        node.loop_stats.record(lateness)
+        node.loop_stats.skipped += missed
+        node.k = k
+        node.tick(now)
+    return k
 
 
 class Lockstep:
-    """Several nodes of one period driven from one task (simulated-time runtime)."""
+    """The simulated-time driver: nodes of one period ticked in list order from loop timers.
+
+    Emulator and ECU share the 1 ms period; ticking them from one timer in the
+    fixed order sensor sample -> controller is deterministic and costs one
+    loop iteration per period instead of a task wake-up per node (this is
+    what keeps simulated time fast).  The nodes' ``tick`` is the same code a
+    real-time process runs with :meth:`Node.run`.  An exception in a tick
+    stops the driver and is kept in :attr:`error` for the owner to raise.
+    """
 
     def __init__(
         self, clock: Clock, nodes: list[Node], period_s: float, phase_s: float = 0.0, name: str = "lockstep"
@@ -235,22 +240,30 @@ class Lockstep:
         if any(n.period_s != period_s for n in nodes):
             raise ValueError("lockstep nodes must share one period")
         self.clock, self.nodes, self.period_s, self.phase_s, self.name = clock, nodes, period_s, phase_s, name
-        self._task: asyncio.Task[None] | None = None
         self.error: BaseException | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._handle: asyncio.TimerHandle | None = None
+        self._t0 = 0.0
+        self._k = 0
 
     async def __aenter__(self) -> Lockstep:
-        if self._task is None:
-            self._task = asyncio.create_task(self._guarded(), name=self.name)
+        if self._handle is None:
+            self._loop = loop = asyncio.get_running_loop()
+            self._t0 = loop.time() + self.phase_s
+            self._k = 0
+            self._handle = loop.call_at(self._t0, self._fire)
         return self
 
-    async def _guarded(self) -> None:
+    def _fire(self) -> None:
+        loop = self._loop
+        assert loop is not None  # set before the first timer is scheduled
         try:
-            await run_lockstep(self.clock, self.nodes, self.period_s, self.phase_s)
-        except asyncio.CancelledError:
-            raise
-        except BaseException as err:
+            self._k = _tick_all(self.nodes, self._t0, self._k, self.period_s, loop.time()) + 1
+        except Exception as err:  # kept for the owner; the bench stops ticking
             self.error = err
-            raise
+            self._handle = None
+            return
+        self._handle = loop.call_at(self._t0 + self._k * self.period_s, self._fire)
 
     async def __aexit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
@@ -258,10 +271,7 @@ class Lockstep:
         await self.stop()
 
     async def stop(self) -> None:
-        """Cancel the task and wait for it; safe to call twice."""
-        task, self._task = self._task, None
-        if task is None:
-            return
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
+        """Stop ticking; safe to call twice."""
+        handle, self._handle = self._handle, None
+        if handle is not None:
+            handle.cancel()

@@ -20,6 +20,7 @@ or synchronously with :func:`run_in_sim_time`.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import itertools
 from collections.abc import Awaitable, Callable
 from dataclasses import replace
@@ -92,6 +93,7 @@ class SimBench:
         self._buses: list[can.BusABC] = []
         self.nodes: list[Node] = []
         self._drivers: list[Lockstep | Node] = []
+        self._failure_reported = False
         self.emulator: EmulatorNode
         self.ecu: EcuNode
         self.hil: HilNode
@@ -140,19 +142,18 @@ class SimBench:
 
     async def close(self) -> None:
         """Stop the nodes, close the recording and the buses; safe to call twice."""
-        errors: list[BaseException] = []
         for driver in reversed(self._drivers):
-            try:
+            with contextlib.suppress(Exception):  # a node that died keeps its error in .error
                 await driver.stop()
-            except Exception as err:  # a node that died: report after cleaning up
-                errors.append(err)
+        failed = [d for d in self._drivers if d.error is not None]
         self._drivers = []
         self.recorder.close()
         for bus in self._buses:
             bus.shutdown()
         self._buses = []
-        if errors:
-            raise NodeFailedError(f"node failed: {errors[0]!r}") from errors[0]
+        if failed and not self._failure_reported:
+            self._failure_reported = True
+            raise NodeFailedError(f"{failed[0].name} failed: {failed[0].error!r}") from failed[0].error
 
     # --- the scenario API -------------------------------------------------------
     async def run_for(self, seconds: float) -> None:
@@ -162,6 +163,7 @@ class SimBench:
         await asyncio.sleep(seconds)
         for driver in self._drivers:
             if driver.error is not None:
+                self._failure_reported = True
                 raise NodeFailedError(f"{driver.name} failed: {driver.error!r}") from driver.error
         self._trace = None
 

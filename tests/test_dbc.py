@@ -220,3 +220,17 @@ def test_sequence_check_max_delta_is_configurable() -> None:
     seq = SequenceCheck(max_delta=1)
     assert seq.check(0) == (E2EStatus.OK, 0)
     assert seq.check(2)[0] is E2EStatus.WRONG_SEQUENCE
+
+
+@settings(max_examples=3000, deadline=None)
+@given(st.sampled_from(NAMES), st.binary(min_size=0, max_size=9))
+def test_receiver_judges_any_payload_as_the_codec_does(name: str, payload: bytes) -> None:
+    """The receiver's inlined hot path agrees with Codec.decode on arbitrary bytes (and never raises)."""
+    fid = CODEC.spec(name).frame_id
+    stateless = CODEC.decode(fid, payload)
+    reference = REFERENCE.decode(fid, payload)
+    assert stateless.status is reference.status
+    assert stateless.signals == pytest.approx(reference.signals)
+    got = Receiver(CODEC, (name,)).decode(fid, payload)  # a fresh receiver: the first frame has no sequence
+    assert got.status is stateless.status
+    assert got.signals == stateless.signals

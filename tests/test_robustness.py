@@ -80,3 +80,19 @@ async def test_a_forged_frame_with_a_wrong_data_id_is_rejected() -> None:
         assert bench.ecu.port.stats.counters("WG_Feedback").crc_errors == 20
         _, y = bench.trace.window("Truth_Position", 0.15, 0.2)
         assert abs(y.mean() - 50.0) < 0.5
+
+
+@pytest.mark.asyncio
+async def test_a_node_that_raises_stops_the_run_with_a_clear_error() -> None:
+    from harness.sim import NodeFailedError
+
+    bench = SimBench(seed=1)
+    async with bench:
+        await bench.run_for(0.01)
+
+        def broken(now: float) -> None:
+            raise RuntimeError("controller bug")
+
+        bench.ecu.tick = broken  # type: ignore[method-assign]
+        with pytest.raises(NodeFailedError, match="controller bug"):
+            await bench.run_for(0.01)
