@@ -1,0 +1,204 @@
+"""ECU diagnostics: debounced DTCs with the ISO 14229-1 status byte, and the E2E state machine.
+
+Pure and clock-free: every monitor reports, once per ECU sample, whether its
+test passed or failed (or was not run); the DTC debounces that into the
+status bits the tester reads (published in ECU_Dtc, one DTC per frame).
+
+Status bits (ISO 14229-1 DTCStatusMask):
+
+====  ==========================================  ========================================
+bit   name                                        here
+====  ==========================================  ========================================
+0     testFailed                                  debounced failure present now
+1     testFailedThisOperationCycle                failed since start/clear
+2     pendingDTC                                  failed in this operation cycle
+3     confirmedDTC                                failed and qualified; cleared only by
+                                                  ClearDiagnosticInformation
+4     testNotCompletedSinceLastClear              no completed test since clear
+5     testFailedSinceLastClear                    failed since clear
+6     testNotCompletedThisOperationCycle          no completed test this cycle
+7     warningIndicatorRequested                   while testFailed (the MIL request)
+====  ==========================================  ========================================
+
+The bench is one operation cycle, so the fault-confirmation threshold is 1:
+a failure that survives its debounce is confirmed at once.  Debounce is
+counter based (as AUTOSAR Dem's counter debouncing): ``fail_after`` failing
+samples in a row qualify the failure, ``heal_after`` passing samples in a row
+clear testFailed.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+from dbc.errors import ConfigError
+
+TEST_FAILED = 0x01
+TEST_FAILED_THIS_CYCLE = 0x02
+PENDING = 0x04
+CONFIRMED = 0x08
+NOT_COMPLETED_SINCE_CLEAR = 0x10
+FAILED_SINCE_CLEAR = 0x20
+NOT_COMPLETED_THIS_CYCLE = 0x40
+WARNING_INDICATOR = 0x80
+STATUS_AFTER_CLEAR = NOT_COMPLETED_SINCE_CLEAR | NOT_COMPLETED_THIS_CYCLE
+
+
+class DtcId(enum.IntEnum):
+    """DTC index as in the DBC value table of ECU_Dtc.Dtc_Index."""
+
+    SENSOR_RANGE_LOW = 0
+    SENSOR_RANGE_HIGH = 1
+    POSITION_PLAUSIBILITY = 2
+    FEEDBACK_TIMEOUT = 3
+    FEEDBACK_E2E = 4
+    ENGINE_SPEED_LOST = 5
+    ENDSTOP_LEARN_FAILED = 6
+    ACTUATOR_FAULT = 7
+    ACTUATOR_OVERTEMP = 8
+    VACUUM_LOW = 9
+
+
+# SAE J2012 style 3-byte codes (2 bytes DTC + failure type byte), wastegate range P0243..P0248 / P2563
+DTC_CODES: dict[DtcId, int] = {
+    DtcId.SENSOR_RANGE_LOW: 0x246316,  # P2463-16 circuit voltage below threshold
+    DtcId.SENSOR_RANGE_HIGH: 0x246317,  # P2463-17 circuit voltage above threshold
+    DtcId.POSITION_PLAUSIBILITY: 0x256364,  # P2563-64 signal plausibility failure
+    DtcId.FEEDBACK_TIMEOUT: 0xC10087,  # U0100-87 missing message
+    DtcId.FEEDBACK_E2E: 0xC10082,  # U0100-82 alive / sequence counter incorrect
+    DtcId.ENGINE_SPEED_LOST: 0xC10187,  # U0101-87 missing message
+    DtcId.ENDSTOP_LEARN_FAILED: 0x024554,  # P0245-54 missing calibration
+    DtcId.ACTUATOR_FAULT: 0x024313,  # P0243-13 circuit open
+    DtcId.ACTUATOR_OVERTEMP: 0x02434B,  # P0243-4B over temperature
+    DtcId.VACUUM_LOW: 0x024362,  # P0243-62 signal compare failure
+}
+
+
+class Dtc:
+    """One diagnostic trouble code with counter debouncing and its status byte."""
+
+    def __init__(self, dtc: DtcId, fail_after: int, heal_after: int) -> None:
+        if fail_after < 1 or heal_after < 1:
+            raise ConfigError("DTC debounce counts must be >= 1")
+        self.id = dtc
+        self.code = DTC_CODES[dtc]
+        self.fail_after = fail_after
+        self.heal_after = heal_after
+        self.status = STATUS_AFTER_CLEAR
+        self.occurrences = 0
+        self._fails = 0
+        self._passes = 0
+        self.first_failed_t: float | None = None
+        self.confirmed_t: float | None = None
+
+    @property
+    def failed(self) -> bool:
+        """testFailed: the debounced failure is present."""
+        return bool(self.status & TEST_FAILED)
+
+    @property
+    def confirmed(self) -> bool:
+        return bool(self.status & CONFIRMED)
+
+    def report(self, t: float, failed: bool | None) -> None:
+        """One test result at time ``t``: True failed, False passed, None not run."""
+        if failed is None:
+            return
+        st = self.status & ~(NOT_COMPLETED_SINCE_CLEAR | NOT_COMPLETED_THIS_CYCLE)
+        if failed:
+            self._passes = 0
+            self._fails += 1
+            if self._fails >= self.fail_after and not st & TEST_FAILED:
+                st |= TEST_FAILED | TEST_FAILED_THIS_CYCLE | PENDING | FAILED_SINCE_CLEAR | WARNING_INDICATOR
+                st |= CONFIRMED  # confirmation threshold 1: the bench is one operation cycle
+                self.occurrences = min(self.occurrences + 1, 255)
+                if self.confirmed_t is None:
+                    self.confirmed_t = t
+        else:
+            self._fails = 0
+            self._passes += 1
+            if self._passes >= self.heal_after and st & TEST_FAILED:
+                st &= ~(TEST_FAILED | WARNING_INDICATOR)
+        self.status = st
+
+    def clear(self) -> None:
+        """ClearDiagnosticInformation: back to 'not completed since clear'."""
+        self.status = STATUS_AFTER_CLEAR
+        self.occurrences = 0
+        self._fails = self._passes = 0
+        self.confirmed_t = None
+
+
+@dataclass(frozen=True)
+class DiagnosticLimits:
+    """Thresholds and debounce of the ECU monitors (1 ms samples)."""
+
+    sensor_low_v: float = 0.2  # OEM position sensors: outside 0.2..4.8 V is a wiring fault
+    sensor_high_v: float = 4.8
+    sensor_debounce: int = 10  # samples: 10 ms
+    plausibility_error_pct: float = 10.0
+    plausibility_samples: int = 300  # 0.3 s of a large tracking error while controlled
+    feedback_timeout_s: float = 0.02  # 20 feedback periods
+    engine_timeout_s: float = 0.1  # 10 ENG_Status periods
+    heal_samples: int = 50
+    e2e_window: int = 10
+
+
+class E2EState(enum.IntEnum):
+    """AUTOSAR E2E state machine states, as in ECU_Status.Status_FeedbackE2E."""
+
+    NODATA = 0
+    INIT = 1
+    VALID = 2
+    INVALID = 3
+
+
+class E2EStateMachine:
+    """E2E_SM of AUTOSAR E2E: OK/error counts over a sliding window of checks.
+
+    One :meth:`check` per receive opportunity with ``ok`` True (a frame
+    passed its CRC and counter checks), False (a frame failed them or none
+    arrived when one was due).  NODATA until the first valid frame; INIT
+    until ``min_ok_init`` OK checks; then VALID while the window holds at
+    most ``max_error_valid`` errors and at least ``min_ok_valid`` OKs,
+    INVALID otherwise.
+    """
+
+    def __init__(
+        self,
+        window: int = 10,
+        min_ok_init: int = 3,
+        max_error_init: int = 1,
+        min_ok_valid: int = 5,
+        max_error_valid: int = 2,
+    ) -> None:
+        if not 1 <= min_ok_valid <= window or max_error_valid >= window:
+            raise ConfigError("E2E state machine: inconsistent window limits")
+        self.window = window
+        self.min_ok_init, self.max_error_init = min_ok_init, max_error_init
+        self.min_ok_valid, self.max_error_valid = min_ok_valid, max_error_valid
+        self._hist: list[bool] = []
+        self.state = E2EState.NODATA
+
+    def check(self, ok: bool) -> E2EState:
+        """Account one check and return the new state."""
+        if self.state is E2EState.NODATA and not ok:
+            return self.state
+        self._hist.append(ok)
+        if len(self._hist) > self.window:
+            del self._hist[0]
+        oks = sum(self._hist)
+        errors = len(self._hist) - oks
+        if self.state in (E2EState.NODATA, E2EState.INIT):
+            if errors > self.max_error_init:
+                self.state = E2EState.INVALID
+            elif oks >= self.min_ok_init:
+                self.state = E2EState.VALID
+            else:
+                self.state = E2EState.INIT
+        elif errors <= self.max_error_valid and oks >= self.min_ok_valid:
+            self.state = E2EState.VALID
+        else:
+            self.state = E2EState.INVALID
+        return self.state

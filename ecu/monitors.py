@@ -1,0 +1,151 @@
+"""The ECU's monitors and its reaction to confirmed faults (safe states).
+
+One :meth:`Monitors.sample` per 1 ms ECU sample feeds every test result into
+its :class:`~ecu.diagnostics.Dtc` and decides the reaction.  The table of
+reactions is the safety concept:
+
+* the wastegate **open** is the safe state: it limits boost;
+* electric actuator: without a trustworthy position (sensor out of range,
+  feedback lost or failing E2E) drive towards open in open loop and hold;
+  if the motor path itself is the fault (actuator-reported fault,
+  over-temperature, a valve that does not follow: jammed or no torque)
+  de-energise — driving it would not help and can damage it, and the
+  exhaust force pushes a released valve open;
+* vacuum actuator: de-energising the EPC vents the diaphragm and the spring
+  **closes** the valve, the overboost case; so every reaction is "full
+  vacuum" (duty towards open) plus a boost-limit request, and a loss of
+  vacuum (the valve will not open although full vacuum is commanded) can
+  only be answered by the engine: boost-limit request;
+* every safe state raises Status_BoostLimitRequest.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+from ecu.diagnostics import DiagnosticLimits, Dtc, DtcId, E2EState
+
+
+class Reaction(enum.IntEnum):
+    """What the ECU does about the confirmed faults, in increasing severity."""
+
+    NONE = 0
+    BOOST_LIMIT = 1  # keep controlling, ask the engine to limit boost
+    DRIVE_OPEN = 2  # open loop towards open, hold
+    DEENERGISE = 3  # output stage off
+
+
+# reaction per DTC and actuator
+REACTIONS: dict[str, dict[DtcId, Reaction]] = {
+    "electric": {
+        DtcId.SENSOR_RANGE_LOW: Reaction.DRIVE_OPEN,
+        DtcId.SENSOR_RANGE_HIGH: Reaction.DRIVE_OPEN,
+        DtcId.FEEDBACK_TIMEOUT: Reaction.DRIVE_OPEN,
+        DtcId.FEEDBACK_E2E: Reaction.DRIVE_OPEN,
+        DtcId.POSITION_PLAUSIBILITY: Reaction.DEENERGISE,
+        DtcId.ACTUATOR_FAULT: Reaction.DEENERGISE,
+        DtcId.ACTUATOR_OVERTEMP: Reaction.DEENERGISE,
+        DtcId.ENDSTOP_LEARN_FAILED: Reaction.BOOST_LIMIT,
+        DtcId.ENGINE_SPEED_LOST: Reaction.NONE,  # the pulsation filter falls back
+        DtcId.VACUUM_LOW: Reaction.NONE,
+    },
+    "vacuum": {
+        DtcId.SENSOR_RANGE_LOW: Reaction.DRIVE_OPEN,
+        DtcId.SENSOR_RANGE_HIGH: Reaction.DRIVE_OPEN,
+        DtcId.FEEDBACK_TIMEOUT: Reaction.DRIVE_OPEN,
+        DtcId.FEEDBACK_E2E: Reaction.DRIVE_OPEN,
+        DtcId.POSITION_PLAUSIBILITY: Reaction.DRIVE_OPEN,
+        DtcId.ACTUATOR_FAULT: Reaction.DRIVE_OPEN,
+        DtcId.ACTUATOR_OVERTEMP: Reaction.DRIVE_OPEN,
+        DtcId.ENDSTOP_LEARN_FAILED: Reaction.BOOST_LIMIT,
+        DtcId.ENGINE_SPEED_LOST: Reaction.NONE,
+        DtcId.VACUUM_LOW: Reaction.BOOST_LIMIT,
+    },
+}
+
+
+@dataclass
+class Inputs:
+    """What the monitors look at in one sample."""
+
+    voltage_v: float | None  # latest valid sensor voltage, None before any
+    feedback_fresh: bool
+    e2e_state: E2EState
+    engine_fresh: bool
+    engine_expected: bool  # ENG_Status has been seen at least once
+    controlling: bool  # closed-loop position control is active
+    demand_pct: float
+    position_pct: float
+    duty_pct: float
+    motor_fault: bool
+    overtemp: bool
+    learn_failed: bool
+
+
+class Monitors:
+    """All DTCs of the ECU, their monitors and the resulting reaction."""
+
+    def __init__(self, actuator: str = "electric", limits: DiagnosticLimits | None = None) -> None:
+        self.limits = lim = limits or DiagnosticLimits()
+        self.actuator = actuator if actuator in REACTIONS else "electric"
+        heal = lim.heal_samples
+        self.dtcs: dict[DtcId, Dtc] = {
+            DtcId.SENSOR_RANGE_LOW: Dtc(DtcId.SENSOR_RANGE_LOW, lim.sensor_debounce, heal),
+            DtcId.SENSOR_RANGE_HIGH: Dtc(DtcId.SENSOR_RANGE_HIGH, lim.sensor_debounce, heal),
+            DtcId.POSITION_PLAUSIBILITY: Dtc(DtcId.POSITION_PLAUSIBILITY, lim.plausibility_samples, heal),
+            DtcId.FEEDBACK_TIMEOUT: Dtc(DtcId.FEEDBACK_TIMEOUT, 1, heal),  # the timeout is its debounce
+            DtcId.FEEDBACK_E2E: Dtc(DtcId.FEEDBACK_E2E, 1, heal),  # the E2E window is its debounce
+            DtcId.ENGINE_SPEED_LOST: Dtc(DtcId.ENGINE_SPEED_LOST, 1, 10),
+            DtcId.ENDSTOP_LEARN_FAILED: Dtc(DtcId.ENDSTOP_LEARN_FAILED, 1, 1),
+            DtcId.ACTUATOR_FAULT: Dtc(DtcId.ACTUATOR_FAULT, 10, heal),
+            DtcId.ACTUATOR_OVERTEMP: Dtc(DtcId.ACTUATOR_OVERTEMP, 10, heal),
+            DtcId.VACUUM_LOW: Dtc(DtcId.VACUUM_LOW, lim.plausibility_samples, heal),
+        }
+        self.reaction = Reaction.NONE
+
+    def sample(self, t: float, x: Inputs) -> Reaction:
+        """Run every monitor once; returns the reaction to what is failed now."""
+        lim = self.limits
+        d = self.dtcs
+        v = x.voltage_v
+        in_range_known = v is not None and x.feedback_fresh
+        d[DtcId.SENSOR_RANGE_LOW].report(t, (v < lim.sensor_low_v) if in_range_known and v is not None else None)
+        d[DtcId.SENSOR_RANGE_HIGH].report(t, (v > lim.sensor_high_v) if in_range_known and v is not None else None)
+        seen = v is not None
+        d[DtcId.FEEDBACK_TIMEOUT].report(t, (not x.feedback_fresh) if seen else None)
+        d[DtcId.FEEDBACK_E2E].report(t, None if x.e2e_state is E2EState.NODATA else x.e2e_state is E2EState.INVALID)
+        d[DtcId.ENGINE_SPEED_LOST].report(t, (not x.engine_fresh) if x.engine_expected else None)
+        tracking = None
+        if x.controlling and in_range_known and not self._sensor_suspect():
+            tracking = abs(x.demand_pct - x.position_pct) > lim.plausibility_error_pct
+        # a vacuum valve that does not open although full vacuum is commanded
+        # has lost its vacuum: that is VACUUM_LOW, not a position fault
+        no_vacuum = self.actuator == "vacuum" and x.duty_pct <= 5.0 and tracking is True
+        d[DtcId.POSITION_PLAUSIBILITY].report(t, None if no_vacuum else tracking)
+        d[DtcId.VACUUM_LOW].report(t, True if no_vacuum else (False if tracking is False else None))
+        d[DtcId.ACTUATOR_FAULT].report(t, x.motor_fault if seen else None)
+        d[DtcId.ACTUATOR_OVERTEMP].report(t, x.overtemp if seen else None)
+        d[DtcId.ENDSTOP_LEARN_FAILED].report(t, x.learn_failed)
+        table = REACTIONS[self.actuator]
+        self.reaction = max((table[i] for i, dtc in d.items() if dtc.failed), default=Reaction.NONE)
+        return self.reaction
+
+    def _sensor_suspect(self) -> bool:
+        d = self.dtcs
+        return d[DtcId.SENSOR_RANGE_LOW].failed or d[DtcId.SENSOR_RANGE_HIGH].failed
+
+    @property
+    def any_active(self) -> bool:
+        """A DTC has testFailed set."""
+        return any(dtc.failed for dtc in self.dtcs.values())
+
+    @property
+    def any_confirmed(self) -> bool:
+        """A DTC is confirmed (until cleared)."""
+        return any(dtc.confirmed for dtc in self.dtcs.values())
+
+    def clear(self) -> None:
+        """ClearDiagnosticInformation for every DTC."""
+        for dtc in self.dtcs.values():
+            dtc.clear()

@@ -1,0 +1,206 @@
+"""DTC debouncing and status bits, the E2E state machine, the monitors and the fault injector, on their own."""
+
+from __future__ import annotations
+
+import itertools
+import random
+
+import pytest
+
+from dbc import E2EStatus, Receiver, default_codec
+from ecu.diagnostics import (
+    CONFIRMED,
+    FAILED_SINCE_CLEAR,
+    PENDING,
+    STATUS_AFTER_CLEAR,
+    TEST_FAILED,
+    WARNING_INDICATOR,
+    Dtc,
+    DtcId,
+    E2EState,
+    E2EStateMachine,
+)
+from ecu.monitors import Inputs, Monitors, Reaction
+from emulator.faults import FaultAction, FaultId, FaultInjector, FaultMode
+
+CODEC = default_codec()
+
+
+def test_dtc_debounce_confirmation_healing_and_clear() -> None:
+    dtc = Dtc(DtcId.SENSOR_RANGE_LOW, fail_after=10, heal_after=5)
+    assert dtc.status == STATUS_AFTER_CLEAR
+    for k in range(9):
+        dtc.report(k * 1e-3, True)
+    assert not dtc.failed  # 9 failing samples: still debouncing
+    dtc.report(9e-3, True)
+    assert dtc.failed and dtc.confirmed and dtc.status & PENDING and dtc.status & WARNING_INDICATOR
+    assert dtc.confirmed_t == pytest.approx(9e-3) and dtc.occurrences == 1
+    for k in range(4):
+        dtc.report(0.02 + k * 1e-3, False)
+    assert dtc.failed  # 4 passes: not healed yet
+    dtc.report(0.03, False)
+    assert not dtc.failed and not dtc.status & WARNING_INDICATOR
+    assert dtc.status & CONFIRMED and dtc.status & FAILED_SINCE_CLEAR  # history stays until cleared
+    dtc.report(0.04, None)  # not run: nothing changes
+    assert not dtc.failed
+    dtc.clear()
+    assert dtc.status == STATUS_AFTER_CLEAR and dtc.occurrences == 0
+
+
+def test_intermittent_failure_below_the_debounce_never_qualifies() -> None:
+    dtc = Dtc(DtcId.SENSOR_RANGE_HIGH, fail_after=10, heal_after=5)
+    for k, failed in enumerate(itertools.islice(itertools.cycle([True] * 9 + [False]), 1000)):
+        dtc.report(k * 1e-3, failed)
+    assert dtc.status & TEST_FAILED == 0 and not dtc.confirmed
+
+
+def test_e2e_state_machine_walks_nodata_init_valid_invalid() -> None:
+    sm = E2EStateMachine(window=10, min_ok_init=3, max_error_init=1, min_ok_valid=5, max_error_valid=2)
+    assert sm.check(False) is E2EState.NODATA  # nothing received yet
+    assert sm.check(True) is E2EState.INIT
+    sm.check(True)
+    assert sm.check(True) is E2EState.VALID
+    for _ in range(7):
+        sm.check(True)
+    sm.check(False)
+    assert sm.check(False) is E2EState.VALID  # two errors in the window are tolerated
+    assert sm.check(False) is E2EState.INVALID
+    for _ in range(7):
+        state = sm.check(True)
+    assert state is E2EState.INVALID  # three errors still in the window of ten
+    assert sm.check(True) is E2EState.VALID  # recovered once the window is clean enough
+
+
+def _inputs(**kw: object) -> Inputs:
+    base = dict(
+        voltage_v=2.5,
+        feedback_fresh=True,
+        e2e_state=E2EState.VALID,
+        engine_fresh=True,
+        engine_expected=True,
+        controlling=True,
+        demand_pct=50.0,
+        position_pct=50.0,
+        duty_pct=50.0,
+        motor_fault=False,
+        overtemp=False,
+        learn_failed=False,
+    )
+    base.update(kw)
+    return Inputs(**base)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    ("actuator", "inputs", "dtc", "reaction"),
+    [
+        ("electric", dict(voltage_v=0.05), DtcId.SENSOR_RANGE_LOW, Reaction.DRIVE_OPEN),
+        ("electric", dict(voltage_v=4.95), DtcId.SENSOR_RANGE_HIGH, Reaction.DRIVE_OPEN),
+        ("electric", dict(feedback_fresh=False), DtcId.FEEDBACK_TIMEOUT, Reaction.DRIVE_OPEN),
+        ("electric", dict(e2e_state=E2EState.INVALID), DtcId.FEEDBACK_E2E, Reaction.DRIVE_OPEN),
+        ("electric", dict(position_pct=80.0), DtcId.POSITION_PLAUSIBILITY, Reaction.DEENERGISE),
+        ("electric", dict(motor_fault=True), DtcId.ACTUATOR_FAULT, Reaction.DEENERGISE),
+        ("electric", dict(overtemp=True), DtcId.ACTUATOR_OVERTEMP, Reaction.DEENERGISE),
+        ("electric", dict(engine_fresh=False), DtcId.ENGINE_SPEED_LOST, Reaction.NONE),
+        ("electric", dict(learn_failed=True), DtcId.ENDSTOP_LEARN_FAILED, Reaction.BOOST_LIMIT),
+        ("vacuum", dict(position_pct=80.0, demand_pct=20.0, duty_pct=0.0), DtcId.VACUUM_LOW, Reaction.BOOST_LIMIT),
+        ("vacuum", dict(motor_fault=True), DtcId.ACTUATOR_FAULT, Reaction.DRIVE_OPEN),
+    ],
+)
+def test_each_monitor_sets_its_dtc_and_reaction(
+    actuator: str, inputs: dict[str, object], dtc: DtcId, reaction: Reaction
+) -> None:
+    mon = Monitors(actuator)
+    for k in range(400):
+        mon.sample(k * 1e-3, _inputs())
+    assert not mon.any_active and mon.reaction is Reaction.NONE
+    for k in range(400, 800):
+        got = mon.sample(k * 1e-3, _inputs(**inputs))
+    failed = {i for i, d in mon.dtcs.items() if d.failed}
+    assert failed == {dtc}
+    assert got is reaction
+    mon.clear()
+    assert not mon.any_confirmed
+
+
+def test_injection_is_refused_unless_enabled() -> None:
+    off = FaultInjector(enabled=False, rng=random.Random(0))
+    assert not off.request(0.0, FaultAction.INJECT, FaultId.SENSOR_OPEN, FaultMode.VALUE, 0.0, 0.0)
+    assert off.refused == 1 and not off.active
+    assert off.sensor_voltage(0.0, 2.5) == 2.5
+    on = FaultInjector(enabled=True, rng=random.Random(0))
+    assert not on.request(0.0, FaultAction.INJECT, 99, FaultMode.VALUE, 0.0, 0.0)  # unknown id
+    assert on.rejected == 1
+    assert on.request(0.0, FaultAction.INJECT, FaultId.SENSOR_SHORT_SUPPLY, FaultMode.VALUE, 0.0, 0.05)
+    assert on.sensor_voltage(0.01, 2.5) == 5.0
+    on.expire(0.06)
+    assert on.sensor_voltage(0.06, 2.5) == 2.5  # the duration ran out
+
+
+@pytest.mark.parametrize(
+    ("fault", "mode", "param", "expected"),
+    [
+        (FaultId.SENSOR_OPEN, FaultMode.VALUE, 0.0, 0.05),
+        (FaultId.SENSOR_SHORT_GND, FaultMode.VALUE, 0.0, 0.0),
+        (FaultId.SENSOR_OFFSET, FaultMode.OFFSET, 0.3, 2.8),
+        (FaultId.SENSOR_DRIFT, FaultMode.VALUE, 0.5, 2.5 + 0.5 * 2.0),
+        (FaultId.SENSOR_STUCK, FaultMode.VALUE, 1.7, 1.7),
+    ],
+)
+def test_electrical_faults(fault: FaultId, mode: FaultMode, param: float, expected: float) -> None:
+    inj = FaultInjector(enabled=True, rng=random.Random(0))
+    inj.request(1.0, FaultAction.INJECT, fault, mode, param, 0.0)
+    assert inj.sensor_voltage(3.0, 2.5) == pytest.approx(expected)
+
+
+def _feedback(counter: int) -> bytes:
+    values = dict.fromkeys(
+        ["Feedback_OverTemp", "Feedback_MotorFault", "Feedback_CommandTimeout", "Feedback_SupplyLow"], 0
+    ) | {"Feedback_SensorVoltage": 2.5, "Feedback_MotorCurrent": 0.0, "Feedback_Temperature": 60}
+    return CODEC.encode("WG_Feedback", values, counter)[1]
+
+
+@pytest.mark.parametrize(
+    ("fault", "mode", "param", "statuses"),
+    [
+        (FaultId.FEEDBACK_REPEAT, FaultMode.VALUE, 0.0, {E2EStatus.OK, E2EStatus.REPEATED}),  # first one passes
+        (FaultId.COUNTER_FROZEN, FaultMode.FREEZE, 0.0, {E2EStatus.OK, E2EStatus.REPEATED}),
+        (FaultId.COUNTER_FROZEN, FaultMode.RANDOM, 0.0, {E2EStatus.OK, E2EStatus.REPEATED, E2EStatus.WRONG_SEQUENCE}),
+        (FaultId.CRC_CORRUPT, FaultMode.OFFSET, 1.0, {E2EStatus.WRONG_CRC}),
+        (FaultId.CRC_CORRUPT, FaultMode.RANDOM, 0.0, {E2EStatus.WRONG_CRC}),
+        (FaultId.WRONG_LENGTH, FaultMode.VALUE, 4.0, {E2EStatus.WRONG_LENGTH}),
+    ],
+)
+def test_bus_faults_are_what_the_receiver_sees(
+    fault: FaultId, mode: FaultMode, param: float, statuses: set[E2EStatus]
+) -> None:
+    spec = CODEC.spec("WG_Feedback")
+    inj = FaultInjector(enabled=True, rng=random.Random(3))
+    rx = Receiver(CODEC, ("WG_Feedback",))
+    rx.decode(spec.frame_id, _feedback(0))
+    inj.request(0.0, FaultAction.INJECT, fault, mode, param, 0.0)
+    seen = set()
+    for k in range(1, 200):
+        for fid, data in inj.transmit(k * 1e-3, "WG_Feedback", spec.frame_id, _feedback(k % 16), spec.data_id):
+            seen.add(rx.decode(fid, data).status)
+    assert seen <= statuses and seen & (statuses - {E2EStatus.OK})
+
+
+def test_drop_delay_and_engine_speed_loss() -> None:
+    spec = CODEC.spec("WG_Feedback")
+    inj = FaultInjector(enabled=True, rng=random.Random(1))
+    inj.request(0.0, FaultAction.INJECT, FaultId.FEEDBACK_DROP, FaultMode.RANDOM, 0.25, 0.0)
+    sent = sum(
+        len(list(inj.transmit(k * 1e-3, "WG_Feedback", spec.frame_id, _feedback(k % 16), spec.data_id)))
+        for k in range(4000)
+    )
+    assert sent == pytest.approx(3000, abs=100)  # a quarter dropped (seeded)
+    inj.request(0.0, FaultAction.CLEAR_ALL, 0, 0, 0.0, 0.0)
+    inj.request(0.0, FaultAction.INJECT, FaultId.FEEDBACK_DELAY, FaultMode.VALUE, 0.005, 0.0)
+    times = []
+    for k in range(20):
+        for _ in inj.transmit(k * 1e-3, "WG_Feedback", spec.frame_id, _feedback(k % 16), spec.data_id):
+            times.append(k)
+    assert times[0] == 5 and len(times) == 15  # everything 5 ms late
+    assert not inj.suppress("ENG_Status")
+    inj.request(0.0, FaultAction.INJECT, FaultId.ENGINE_SPEED_LOST, FaultMode.VALUE, 0.0, 0.0)
+    assert inj.suppress("ENG_Status") and not inj.suppress("WG_Feedback")
