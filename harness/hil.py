@@ -46,6 +46,7 @@ class HilNode(Node):
         self.demand_duty_pct = 50.0
         self.request = 0
         self._engine: tuple[float, float, float] | None = None
+        self._faults: list[dict[str, float]] = []
         self._engine_dirty = False
         self.latest: dict[str, dict[str, float]] = {}
 
@@ -78,6 +79,31 @@ class HilNode(Node):
         self._engine = (speed_rpm, throttle_pct, ramp_rpm_s)
         self._engine_dirty = True
 
+    def inject(
+        self, fault_id: int, *, mode: int = 0, param: float = 0.0, duration_s: float = 0.0, action: int = 1
+    ) -> None:
+        """Queue a HIL_FaultInject request (sent with the next tick); duration 0 = until cleared."""
+        _check(param, -32.768, 32.767, "fault parameter")
+        _check(duration_s, 0.0, 65.535, "fault duration s")
+        self._faults.append(
+            {
+                "Fault_Action": action,
+                "Fault_Id": int(fault_id),
+                "Fault_Mode": mode,
+                "Fault_Param": round(param * 1000) / 1000,
+                "Fault_Duration": round(duration_s * 1000),
+            }
+        )
+
+    def clear_faults(self) -> None:
+        """Queue a CLEAR_ALL request."""
+        self.inject(0, action=2)
+
+    def send_request(self, request: int) -> None:
+        """Send Demand_Request once (1 AUTOFIND, 2 CLEAR_DTC, 3 RESET_STATS) in the next WG_Demand."""
+        _check(request, 0, 3, "demand request")
+        self.request = request
+
     def tick(self, now: float) -> None:
         for frame in self.port.poll():
             self.latest[frame.name or ""] = dict(frame.signals)
@@ -93,6 +119,9 @@ class HilNode(Node):
             now,
         )
         self.request = 0
+        for values in self._faults:
+            port.send("HIL_FaultInject", values, now)
+        self._faults.clear()
         if self._engine is not None and (self._engine_dirty or self.k % 10 == 0):
             speed, throttle, ramp = self._engine
             port.send(
