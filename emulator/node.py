@@ -4,6 +4,10 @@ Per 1 ms tick: take the commands that arrived, integrate the plant to now,
 sample the sensor, send WG_Feedback; every 10 ms send ENG_Status and the HIL
 truth; every 100 ms the fault and loop status.  Commands are taken as
 arriving at the tick that sees them (a real actuator samples its input too).
+
+Faults (:mod:`emulator.faults`) act at three places: the sensor voltage
+before the ADC, the actuator model's hooks, and the frames sent.  When
+nothing is injected the node skips the injector entirely.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import can
 
 from dbc.codec import Codec
 from emulator.engine import Engine
+from emulator.faults import FaultInjector
 from emulator.registry import make_actuator
 from emulator.sensor import PositionSensor
 from emulator.unit import Unit
@@ -50,8 +55,8 @@ class EmulatorNode(Node):
         self.sensor = PositionSensor(unit.sensor, random.Random(f"sensor-noise-{noise_seed}"))
         self.engine = engine or Engine()
         self.fault_injection = fault_injection
-        self.faults_accepted = 0
-        self.faults_refused = 0
+        self.faults = FaultInjector(fault_injection, random.Random(f"faults-{noise_seed}"))
+        self._faults_applied = False
         self._last_cmd_t: float | None = None
         self._timed_out = False
         self._t_prev: float | None = None
@@ -72,10 +77,19 @@ class EmulatorNode(Node):
             elif frame.name == "HIL_EngineCmd":
                 self.engine.command(sig["EngineCmd_Speed"], sig["EngineCmd_Throttle"], sig["EngineCmd_RampRate"])
             elif frame.name == "HIL_FaultInject":
-                if self.fault_injection:
-                    self.faults_accepted += 1
-                else:
-                    self.faults_refused += 1
+                self.faults.request(
+                    now,
+                    int(sig["Fault_Action"]),
+                    int(sig["Fault_Id"]),
+                    int(sig["Fault_Mode"]),
+                    sig["Fault_Param"],
+                    sig["Fault_Duration"] / 1000.0,
+                )
+        faults = self.faults
+        if faults.active or self._faults_applied:
+            faults.expire(now)
+            faults.apply_mechanical(act)
+            self._faults_applied = bool(faults.active)
         if self._last_cmd_t is not None and not self._timed_out and now - self._last_cmd_t > self.command_timeout_s:
             act.command(now, 50.0, False)
             self._timed_out = True
@@ -86,31 +100,43 @@ class EmulatorNode(Node):
         act.set_engine(eng.load_pct, eng.pulsation_hz)
         act.advance_to(now)
         port = self.port
-        port.send(
-            "WG_Feedback",
-            {
-                "Feedback_OverTemp": 1 if act.winding_c > 150.0 else 0,
-                "Feedback_MotorFault": 0,
-                "Feedback_CommandTimeout": 1 if self._timed_out else 0,
-                "Feedback_SupplyLow": 0,
-                "Feedback_SensorVoltage": self.sensor.read(act.theta),
-                "Feedback_MotorCurrent": min(max(act.current_a, -12.8), 12.7),
-                "Feedback_Temperature": min(max(act.winding_c, -40.0), 215.0),
-            },
-            now,
-        )
+        busy = faults.busy
+        if busy:
+            volts = self.sensor.quantise(faults.sensor_voltage(now, self.sensor.analog(act.theta)))
+        else:
+            volts = self.sensor.read(act.theta)
+        feedback = {
+            "Feedback_OverTemp": 1 if act.winding_c > 150.0 else 0,
+            "Feedback_MotorFault": 1 if busy and faults.motor_fault_flag else 0,
+            "Feedback_CommandTimeout": 1 if self._timed_out else 0,
+            "Feedback_SupplyLow": 0,
+            "Feedback_SensorVoltage": volts,
+            "Feedback_MotorCurrent": min(max(act.current_a, -12.8), 12.7),
+            "Feedback_Temperature": min(max(act.winding_c, -40.0), 215.0),
+        }
+        if busy:
+            fid, data = port.encode_next("WG_Feedback", feedback)
+            spec = port.codec.spec("WG_Feedback")
+            for out_id, out in faults.transmit(now, "WG_Feedback", fid, data, spec.data_id):
+                port.send_frame(out_id, out, now)
+            for i in range(faults.babble()):
+                # a babbling node: the highest-priority ID, full 8 bytes, back to back
+                port.send_frame(0x001, bytes([i & 0xFF] * 8), now)
+        else:
+            port.send("WG_Feedback", feedback, now)
         k = self.k
         if k % 10 == 0:
-            port.send(
-                "ENG_Status",
-                {
-                    "Engine_Running": 1 if eng.running else 0,
-                    "Engine_Speed": min(eng.speed_rpm, 16383.75),
-                    "Engine_Throttle": eng.throttle_pct,
-                    "Engine_Load": eng.load_pct,
-                },
-                now,
-            )
+            if not (busy and faults.suppress("ENG_Status")):
+                port.send(
+                    "ENG_Status",
+                    {
+                        "Engine_Running": 1 if eng.running else 0,
+                        "Engine_Speed": min(eng.speed_rpm, 16383.75),
+                        "Engine_Throttle": eng.throttle_pct,
+                        "Engine_Load": eng.load_pct,
+                    },
+                    now,
+                )
             port.send(
                 "HIL_Truth",
                 {
@@ -137,10 +163,10 @@ class EmulatorNode(Node):
                 "HIL_FaultStatus",
                 {
                     "FaultStatus_Enabled": 1 if self.fault_injection else 0,
-                    "FaultStatus_Active": 0,
-                    "FaultStatus_ActiveCount": 0,
-                    "FaultStatus_Accepted": min(self.faults_accepted, 65535),
-                    "FaultStatus_Refused": min(self.faults_refused, 65535),
+                    "FaultStatus_Active": faults.first_active,
+                    "FaultStatus_ActiveCount": min(len(faults.active), 255),
+                    "FaultStatus_Accepted": min(faults.accepted, 65535),
+                    "FaultStatus_Refused": min(faults.refused + faults.rejected, 65535),
                 },
                 now,
             )

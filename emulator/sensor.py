@@ -56,7 +56,10 @@ class PositionSensor:
         code = min(max(code, 0), self._full)
         return code * self._lsb
 
+    def analog(self, position_pct: float) -> float:
+        """The noisy analogue voltage at ``position_pct``, before the ADC."""
+        return g(position_pct, self.p) + self.rng.gauss(0.0, self.p.noise_v)
+
     def read(self, position_pct: float) -> float:
         """One noisy, quantised sample of the sensor voltage at ``position_pct``."""
-        v = g(position_pct, self.p) + self.rng.gauss(0.0, self.p.noise_v)
-        return self.quantise(v)
+        return self.quantise(self.analog(position_pct))

@@ -106,9 +106,17 @@ class BusPort:
 
     def send(self, name: str, values: Mapping[str, float], now: float) -> can.Message:
         """Encode ``name`` with the next alive counter and put it on the bus."""
+        fid, data = self.encode_next(name, values)
+        return self.send_frame(fid, data, now)
+
+    def encode_next(self, name: str, values: Mapping[str, float]) -> tuple[int, bytes]:
+        """Encode ``name`` with the next alive counter, without sending it."""
         counter = self._counters[name]
         self._counters[name] = (counter + 1) & 0x0F
-        fid, data = self.codec.encode(name, values, counter)
+        return self.codec.encode(name, values, counter)
+
+    def send_frame(self, fid: int, data: bytes, now: float) -> can.Message:
+        """Put one raw frame on the bus (counted; a bus error is counted, not raised)."""
         msg = can.Message(timestamp=now, arbitration_id=fid, is_extended_id=False, data=data, check=False)
         try:
             self.bus.send(msg)
