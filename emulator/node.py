@@ -17,6 +17,7 @@ import random
 import can
 
 from dbc.codec import Codec
+from dbc.errors import ConfigError
 from emulator.engine import Engine
 from emulator.faults import FaultInjector
 from emulator.registry import make_actuator
@@ -52,6 +53,7 @@ class EmulatorNode(Node):
         self.unit = unit
         self.kind = actuator
         self.actuator = make_actuator(actuator, unit, theta0)
+        self._flutter = hasattr(self.actuator, "sensed_theta")
         self.sensor = PositionSensor(unit.sensor, random.Random(f"sensor-noise-{noise_seed}"))
         self.engine = engine or Engine()
         self.fault_injection = fault_injection
@@ -75,7 +77,10 @@ class EmulatorNode(Node):
                 self._last_cmd_t = now
                 self._timed_out = False
             elif frame.name == "HIL_EngineCmd":
-                self.engine.command(sig["EngineCmd_Speed"], sig["EngineCmd_Throttle"], sig["EngineCmd_RampRate"])
+                try:
+                    self.engine.command(sig["EngineCmd_Speed"], sig["EngineCmd_Throttle"], sig["EngineCmd_RampRate"])
+                except ConfigError:  # in the DBC's range, beyond the engine's: counted, not obeyed
+                    self.port.stats.counters("HIL_EngineCmd").refused += 1
             elif frame.name == "HIL_FaultInject":
                 self.faults.request(
                     now,
@@ -101,10 +106,12 @@ class EmulatorNode(Node):
         act.advance_to(now)
         port = self.port
         busy = faults.busy
+        # the sensor sees the flap's flutter on top of the shaft position (emulator.electric)
+        theta = act.sensed_theta() if self._flutter else act.theta
         if busy:
-            volts = self.sensor.quantise(faults.sensor_voltage(now, self.sensor.analog(act.theta)))
+            volts = self.sensor.quantise(faults.sensor_voltage(now, self.sensor.analog(theta)))
         else:
-            volts = self.sensor.read(act.theta)
+            volts = self.sensor.read(theta)
         feedback = {
             "Feedback_OverTemp": 1 if act.winding_c > 150.0 else 0,
             "Feedback_MotorFault": 1 if busy and faults.motor_fault_flag else 0,

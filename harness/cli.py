@@ -105,10 +105,24 @@ def _perf_args(p: argparse.ArgumentParser) -> None:
         choices=["wgsim", "virtual"],
         help="python-can interface for the in-process bus (default wgsim)",
     )
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="instead: emulator and ECU as processes on a real bus (udp_multicast on lo unless --bus), "
+        "--seconds of wall time; prints lateness, CPU, lost frames, command->feedback latency",
+    )
+    p.add_argument("--bus", help="with --realtime: python-can bus (default udp_multicast:239.74.71.1)")
+    p.add_argument("--seed", type=int, default=1, help="with --realtime: unit serial (default 1)")
+    p.add_argument("--spin-us", type=float, default=100.0, help="with --realtime: nodes' busy-wait per tick (us)")
 
 
-@command("perf", "benchmark: real-time factor of the simulated-time bench", _perf_args)
+@command("perf", "benchmark: real-time factor of the simulated-time bench (--realtime: real-time bench)", _perf_args)
 def _perf(args: argparse.Namespace) -> int:
+    if args.realtime:
+        from harness.rtperf import print_realtime_perf
+
+        print_realtime_perf(args.seconds, args.bus, args.seed, args.spin_us * 1e-6)
+        return 0
     from harness.perf import print_sim_perf
 
     print_sim_perf(args.seconds, args.repeat, args.interface)
@@ -129,6 +143,33 @@ def _identify(args: argparse.Namespace) -> int:
     print(f"T_motor = {r.T_motor * 1e3:.1f} ms, L_motor = {r.L_motor * 1e3:.0f} ms")
     print(f"model fit (eq. 2): identification data {r.fit_ident_pct:.2f} %, validation data {r.fit_valid_pct:.2f} %")
     return 0
+
+
+import harness.cli_realtime  # noqa: E402, F401  (registers the real-time subcommands)
+
+
+def _fuzz_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--frames", type=int, default=1_000_000, help="fuzz frames per check (default 10^6)")
+    p.add_argument("--seed", type=int, default=0)
+
+
+@command("fuzz", "fuzz every receive path: unhandled exceptions and state corrupted by rejected frames", _fuzz_args)
+def _fuzz(args: argparse.Namespace) -> int:
+    from harness.fuzz import fuzz
+
+    if args.frames < 1:
+        raise BenchError("--frames must be at least 1")
+    bad = 0
+    for integrity, title in ((False, "robustness (valid CRCs mixed in)"), (True, "integrity (must-reject frames)")):
+        r = fuzz(args.frames, seed=args.seed, integrity=integrity)
+        kinds = ", ".join(f"{k} {n}" for k, n in sorted(r.kinds.items()))
+        print(f"{title}: {r.frames} frames over {r.ticks} ticks ({kinds})")
+        print(f"  over the three receiving nodes: accepted {r.accepted}, rejected and counted {r.rejected}")
+        print(f"  unhandled exceptions: {len(r.exceptions)}" + (f"  first: {r.exceptions[0]}" if r.exceptions else ""))
+        if integrity:
+            print(f"  state differences from the clean twin: {len(r.mismatches)}")
+        bad += len(r.exceptions) + len(r.mismatches)
+    return 0 if bad == 0 else 3
 
 
 def build_parser() -> argparse.ArgumentParser:

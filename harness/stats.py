@@ -74,6 +74,7 @@ class RxCounters:
     crc_errors: int = 0
     length_errors: int = 0
     out_of_range: int = 0
+    refused: int = 0  # passed E2E, but the application refused the values (e.g. an impossible request)
 
     def count(self, status: E2EStatus, lost: int) -> None:
         """Account one received frame."""
@@ -94,7 +95,14 @@ class RxCounters:
     @property
     def errors(self) -> int:
         """Frames rejected for any reason."""
-        return self.repeated + self.sequence_errors + self.crc_errors + self.length_errors + self.out_of_range
+        return (
+            self.repeated
+            + self.sequence_errors
+            + self.crc_errors
+            + self.length_errors
+            + self.out_of_range
+            + self.refused
+        )
 
 
 @dataclass

@@ -1,0 +1,220 @@
+"""The fault matrix: every fault injected once in simulated time, detection and safe state judged.
+
+Each case: the bench holds 60 %, the fault is requested over the bus
+(HIL_FaultInject) at 0.5 s, for stuck/jammed faults the demand then steps so
+the fault can show, and the trace is read for
+
+* injected at: the HIL_FaultInject frame;
+* detected at: the first ECU_Dtc frame of the expected DTC with
+  confirmedDTC set (ECU_Dtc goes out at once when a status byte changes);
+* safe at: the first WG_Command (1 ms) that carries the reaction: output off
+  for DEENERGISE, the safe duty for DRIVE_OPEN, or the first ECU_Status with
+  the boost-limit request for BOOST_LIMIT;
+* open at: the first HIL_Truth with the valve >= 95 % open.
+
+Bounds (see :data:`BOUNDS_S`): electrical faults confirmed within their
+debounce plus 10 control periods; communication faults in the safe state
+within the feedback timeout plus 3 frame periods; and a valve that can move
+at least 95 % open within the actuator's travel time after the safe state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ecu.diagnostics import DiagnosticLimits, DtcId
+from ecu.monitors import Reaction
+from emulator.faults import FaultId, FaultMode
+from harness.sim import SimBench, run_in_sim_time
+from harness.trace import Trace
+
+T_INJECT_S = 0.5
+RUN_AFTER_S = 1.5
+PERIOD_S = 0.001
+LIMITS = DiagnosticLimits()
+ELECTRIC_TRAVEL_S = 0.5  # full stroke at the safe duty, dead time included (measured: ~0.3 s)
+SPRING_RETURN_S = 1.5  # de-energised: the return spring and the exhaust open it
+BOUNDS_S = {
+    "electrical": LIMITS.sensor_debounce * PERIOD_S + 10 * PERIOD_S,
+    "comms": LIMITS.feedback_timeout_s + 3 * PERIOD_S,
+}
+
+
+@dataclass(frozen=True)
+class FaultCase:
+    """One row of the matrix."""
+
+    name: str
+    fault: FaultId
+    family: str  # electrical | mechanical | comms
+    expected: DtcId | None
+    reaction: Reaction
+    mode: FaultMode = FaultMode.VALUE
+    param: float = 0.0
+    step_to_pct: float | None = None  # demand after the injection, so that a stuck valve shows
+    can_open: bool = True  # whether the valve can physically still open
+    actuator: str = "electric"
+
+
+CASES: tuple[FaultCase, ...] = (
+    FaultCase("sensor open circuit", FaultId.SENSOR_OPEN, "electrical", DtcId.SENSOR_RANGE_LOW, Reaction.DRIVE_OPEN),
+    FaultCase(
+        "sensor short to ground", FaultId.SENSOR_SHORT_GND, "electrical", DtcId.SENSOR_RANGE_LOW, Reaction.DRIVE_OPEN
+    ),
+    FaultCase(
+        "sensor short to supply",
+        FaultId.SENSOR_SHORT_SUPPLY,
+        "electrical",
+        DtcId.SENSOR_RANGE_HIGH,
+        Reaction.DRIVE_OPEN,
+    ),
+    FaultCase(
+        "sensor drift 2 V/s",
+        FaultId.SENSOR_DRIFT,
+        "electrical",
+        DtcId.SENSOR_RANGE_HIGH,
+        Reaction.DRIVE_OPEN,
+        param=2.0,
+    ),
+    FaultCase(
+        "sensor stuck in range",
+        FaultId.SENSOR_STUCK,
+        "mechanical",
+        DtcId.POSITION_PLAUSIBILITY,
+        Reaction.DEENERGISE,
+        mode=FaultMode.FREEZE,
+        step_to_pct=25.0,
+    ),
+    FaultCase(
+        "valve jammed",
+        FaultId.VALVE_JAMMED,
+        "mechanical",
+        DtcId.POSITION_PLAUSIBILITY,
+        Reaction.DEENERGISE,
+        step_to_pct=25.0,
+        can_open=False,
+    ),
+    FaultCase("motor open circuit", FaultId.MOTOR_OPEN, "mechanical", DtcId.ACTUATOR_FAULT, Reaction.DEENERGISE),
+    FaultCase("over-temperature", FaultId.OVER_TEMPERATURE, "mechanical", DtcId.ACTUATOR_OVERTEMP, Reaction.DEENERGISE),
+    FaultCase("feedback lost", FaultId.FEEDBACK_DROP, "comms", DtcId.FEEDBACK_TIMEOUT, Reaction.DRIVE_OPEN, param=1.0),
+    FaultCase("feedback replayed", FaultId.FEEDBACK_REPEAT, "comms", DtcId.FEEDBACK_E2E, Reaction.DRIVE_OPEN),
+    FaultCase(
+        "counter frozen",
+        FaultId.COUNTER_FROZEN,
+        "comms",
+        DtcId.FEEDBACK_E2E,
+        Reaction.DRIVE_OPEN,
+        mode=FaultMode.FREEZE,
+    ),
+    FaultCase(
+        "CRC corrupted", FaultId.CRC_CORRUPT, "comms", DtcId.FEEDBACK_E2E, Reaction.DRIVE_OPEN, mode=FaultMode.RANDOM
+    ),
+    FaultCase("wrong length", FaultId.WRONG_LENGTH, "comms", DtcId.FEEDBACK_E2E, Reaction.DRIVE_OPEN, param=4.0),
+    FaultCase("engine speed lost", FaultId.ENGINE_SPEED_LOST, "comms", DtcId.ENGINE_SPEED_LOST, Reaction.NONE),
+)
+
+
+@dataclass
+class FaultResult:
+    """What the trace showed for one case."""
+
+    case: FaultCase
+    injected_s: float
+    detected_s: float
+    safe_s: float
+    open_s: float
+    checks: dict[str, bool]
+
+    @property
+    def passed(self) -> bool:
+        return all(self.checks.values())
+
+
+def _first(t: np.ndarray, mask: np.ndarray, after: float) -> float:
+    idx = np.nonzero(mask & (t >= after))[0]
+    return float(t[idx[0]]) if idx.size else math.inf
+
+
+def judge(case: FaultCase, trace: Trace, safe_duty_pct: float) -> FaultResult:
+    """Read detection, safe state and valve position off a finished run."""
+    t_inj, _ = trace.signal("Fault_Id")
+    injected = float(t_inj[0]) if t_inj.size else math.inf
+    detected = math.inf
+    if case.expected is not None:
+        t, values = trace.message("ECU_Dtc")
+        mask = (values["Dtc_Index"] == int(case.expected)) & (values["Dtc_Confirmed"] == 1)
+        detected = _first(t, mask, injected)
+    safe = math.inf
+    if case.reaction is Reaction.DEENERGISE:
+        t, v = trace.signal("Command_Mode")
+        safe = _first(t, v == 0, injected)
+    elif case.reaction is Reaction.DRIVE_OPEN:
+        t, values = trace.message("WG_Command")
+        safe = _first(
+            t, (values["Command_Mode"] == 1) & (np.abs(values["Command_Duty"] - safe_duty_pct) < 0.01), injected
+        )
+    elif case.reaction is Reaction.BOOST_LIMIT:
+        t, v = trace.signal("Status_BoostLimitRequest")
+        safe = _first(t, v == 1, injected)
+    t, pos = trace.signal("Truth_Position")
+    opened = _first(t, pos <= 5.0, injected)
+    checks: dict[str, bool] = {"detected": case.expected is None or math.isfinite(detected)}
+    if case.family in BOUNDS_S and case.expected is not None:
+        ref = safe if case.family == "comms" and case.reaction is not Reaction.NONE else detected
+        checks["within bound"] = ref - injected <= BOUNDS_S[case.family] + PERIOD_S  # +1 frame: injection phase
+    if case.reaction in (Reaction.DRIVE_OPEN, Reaction.DEENERGISE):
+        checks["safe state"] = math.isfinite(safe)
+        if case.can_open:
+            limit = ELECTRIC_TRAVEL_S if case.reaction is Reaction.DRIVE_OPEN else SPRING_RETURN_S
+            checks["valve open"] = opened - safe <= limit
+    return FaultResult(case, injected, detected, safe, opened, checks)
+
+
+async def run_case_async(case: FaultCase, seed: int = 1) -> FaultResult:
+    """Run one case on a new bench in the running simulated-time loop."""
+    async with SimBench(seed=seed, actuator=case.actuator, start_pct=60.0, fault_injection=True) as bench:
+        bench.demand(60.0)
+        await bench.run_for(T_INJECT_S)
+        bench.hil.inject(int(case.fault), mode=int(case.mode), param=case.param)
+        if case.step_to_pct is not None:
+            bench.demand(case.step_to_pct)
+        await bench.run_for(RUN_AFTER_S)
+        return judge(case, bench.trace, bench.ecu.app.safe_open_duty_pct)
+
+
+def run_case(case: FaultCase, seed: int = 1) -> FaultResult:
+    """Run one case to completion in simulated time."""
+    return run_in_sim_time(lambda: run_case_async(case, seed))
+
+
+def _ms(t: float, ref: float) -> str:
+    return "-" if not math.isfinite(t) else f"{(t - ref) * 1e3:7.1f}"
+
+
+def print_matrix(results: list[FaultResult]) -> None:
+    """The fault table: times in ms after the injection."""
+    head = (
+        f"{'fault':<26} {'family':<10} {'inject s':>8} {'detect ms':>9} {'DTC':<22} {'safe ms':>8} "
+        f"{'open ms':>8}  result"
+    )
+    print(head)
+    print("-" * len(head))
+    for r in results:
+        c = r.case
+        dtc = c.expected.name if c.expected is not None else "-"
+        failed = [k for k, ok in r.checks.items() if not ok]
+        verdict = "PASS" if r.passed else "FAIL (" + ", ".join(failed) + ")"
+        print(
+            f"{c.name:<26} {c.family:<10} {r.injected_s:8.3f} {_ms(r.detected_s, r.injected_s):>9} {dtc:<22} "
+            f"{_ms(r.safe_s, r.injected_s):>8} {_ms(r.open_s, r.injected_s):>8}  {verdict}"
+        )
+    print(
+        f"bounds: electrical confirmed <= {BOUNDS_S['electrical'] * 1e3:.0f} ms (debounce "
+        f"{LIMITS.sensor_debounce} ms + 10 periods); comms safe state <= {BOUNDS_S['comms'] * 1e3:.0f} ms "
+        f"(timeout {LIMITS.feedback_timeout_s * 1e3:.0f} ms + 3 frames); valve >= 95 % open <= "
+        f"{ELECTRIC_TRAVEL_S * 1e3:.0f} ms after the safe state (driven), <= {SPRING_RETURN_S * 1e3:.0f} ms "
+        "(de-energised)"
+    )
