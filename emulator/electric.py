@@ -13,7 +13,22 @@ emulator has what makes a controller earn its integral action:
 * exhaust back-pressure pushing the valve open, growing with engine load and
   with closure (the pressure acts on the flap area), plus the exhaust
   pulsation at n_v * N_e / 60 Hz;
+* flutter of the valve flap at the pulsation frequency, seen by the
+  position sensor (below);
 * unit-to-unit spread of the end-stop positions (see :mod:`emulator.unit`).
+
+Flutter.  The pulsation force alone barely moves the shaft: through the
+motor's lag and integrator, 1 % PWM at 80 Hz is a few thousandths of a %
+of travel, and static friction holds a shaft at rest against it.  What the
+sensor does see on a real unit is the flap and linkage fluttering on the
+gear train's backlash and the rod's compliance, ahead of the friction that
+holds the motor.  That linkage mode lies well above the pulsation (a few
+hundred Hz), so its deflection follows the pulsation force quasi-statically:
+``flutter_pct_at_full_load * load * sin(pulsation phase)``, added to the
+position the sensor reads (:meth:`ElectricActuator.sensed_theta`), not to the
+shaft position the ground truth reports.  A valve pressed on its seat does
+not flutter.  It costs one ``sin`` per sensor sample (1 kHz), nothing in the
+10 kHz integration.
 
 Coordinates: ``theta`` is the shaft position in nominal travel %, 100 =
 nominal closed; ``omega`` its speed in %/s, positive = closing.  Internally
@@ -31,6 +46,8 @@ Default parameters and why:
 * exhaust force: 8 % PWM equivalent at 100 % load on a closed valve; at the
   paper's 2400 rpm / 25 % throttle point (33 % load) about 2.5 %;
 * pulsation: 3 % PWM amplitude at 100 % load;
+* flutter: 1 % of travel amplitude at 100 % load, so about 0.35 % at the
+  paper's 2400-3000 rpm / 25 % throttle points, ten times the sensor noise;
 * stop contact: 2000 % PWM per % penetration, damped to zeta = 0.5;
   12 N of seat force per % PWM of net pressing drive; sealed above 40 N.
 """
@@ -55,6 +72,7 @@ class ElectricParams:
     friction_coulomb_pct: float = 1.5
     exhaust_pct_at_full_load: float = 8.0
     pulsation_pct_at_full_load: float = 3.0
+    flutter_pct_at_full_load: float = 1.0  # % of travel, seen by the sensor
     stop_stiffness: float = 2000.0  # % PWM per % penetration
     stop_zeta: float = 0.5
     seat_force_n_per_pct: float = 12.0
@@ -139,6 +157,13 @@ class ElectricActuator:
     def speed_pct_s(self) -> float:
         """True speed in %/s of this unit's travel, positive = closing."""
         return 100.0 * self.omega / (self.theta_closed - self.theta_open)
+
+    def sensed_theta(self) -> float:
+        """The position the sensor sees now (nominal %): the shaft plus the flap flutter."""
+        if self.in_contact == 2 or self.pulsation_hz <= 0.0:
+            return self.theta  # pressed on its seat, or no exhaust pulsation
+        amp = self.p.flutter_pct_at_full_load * self.load_pct * (self.theta_closed - self.theta_open) * 1e-4
+        return self.theta + amp * math.sin(self.pulsation_phase)
 
     @property
     def applied_duty_pct(self) -> float:
