@@ -113,7 +113,10 @@ def _perf_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--bus", help="with --realtime: python-can bus (default udp_multicast:239.74.71.1)")
     p.add_argument("--seed", type=int, default=1, help="with --realtime: unit serial (default 1)")
-    p.add_argument("--spin-us", type=float, default=100.0, help="with --realtime: nodes' busy-wait per tick (us)")
+    p.add_argument("--spin-us", type=float, default=0.0, help="with --realtime: nodes' busy-wait per tick (us)")
+    p.add_argument(
+        "--rt-priority", type=int, default=0, help="with --realtime: run the nodes SCHED_FIFO at this priority"
+    )
 
 
 @command("perf", "benchmark: real-time factor of the simulated-time bench (--realtime: real-time bench)", _perf_args)
@@ -121,7 +124,7 @@ def _perf(args: argparse.Namespace) -> int:
     if args.realtime:
         from harness.rtperf import print_realtime_perf
 
-        print_realtime_perf(args.seconds, args.bus, args.seed, args.spin_us * 1e-6)
+        print_realtime_perf(args.seconds, args.bus, args.seed, args.spin_us * 1e-6, args.rt_priority)
         return 0
     from harness.perf import print_sim_perf
 

@@ -1,0 +1,128 @@
+"""Real time for the nodes: a Clock on the monotonic clock with a timer fine enough for 1 kHz.
+
+asyncio's default loop on Linux waits in ``epoll_wait``, whose timeout is in
+whole milliseconds (Python rounds up), so a 1 ms periodic task wakes up to
+1 ms late: measured p50 0.56 ms, p99 1.16 ms.  ``select()`` takes a
+microsecond timeout, so :func:`new_realtime_loop` is a selector loop on
+``SelectSelector`` (p50 0.15 ms, p99 0.44 ms), and the process's timer slack
+is cut from the default 50 us to 1 us (``prctl(PR_SET_TIMERSLACK)``).
+:class:`RealtimeClock` can also wake ``spin_s`` early and busy-wait the
+rest: with 100 us the p99 drops to ~0.2 ms for ~3 % more CPU at 1 kHz.
+
+Nodes use it unchanged (``Node.run()`` / ``run_lockstep``), on absolute
+deadlines: a late tick only delays the tick, the emulator integrates over
+the time actually elapsed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import ctypes
+import ctypes.util
+import gc
+import os
+import selectors
+import sys
+import time
+from collections.abc import Awaitable, Callable, Coroutine
+from typing import Any, TypeVar
+
+from dbc.errors import ConfigError
+
+T = TypeVar("T")
+
+DEFAULT_SPIN_S = 0.0
+GRID_S = 0.01  # a multiple of every node period
+TIMER_SLACK_NS = 1000
+_PR_SET_TIMERSLACK = 29
+
+
+class RealtimeClock:
+    """The monotonic clock, counted from an epoch, with an optional spin before each deadline.
+
+    Time starts at 0 like simulated time: the plant integrates from its
+    first tick, not from the host's boot.  :meth:`start_on_grid` puts the
+    epoch on a multiple of 10 ms of CLOCK_MONOTONIC, which every process of
+    a host shares, so nodes in different processes keep a fixed phase to
+    each other (the emulator samples first, the controller ``phase_s``
+    later), as sample and compute phases do on hardware.
+    """
+
+    def __init__(self, spin_s: float = DEFAULT_SPIN_S) -> None:
+        if not 0.0 <= spin_s <= 1e-3:
+            raise ValueError("spin_s must be within [0, 1 ms]")
+        self.spin_s = spin_s
+        self.epoch = time.monotonic()
+
+    def now(self) -> float:
+        return time.monotonic() - self.epoch
+
+    async def sleep_until(self, deadline: float) -> None:
+        due = deadline + self.epoch
+        delay = due - time.monotonic() - self.spin_s
+        if delay > 0:
+            await asyncio.sleep(delay)
+        else:
+            await asyncio.sleep(0)
+        while time.monotonic() < due:  # the last <= spin_s, on the CPU
+            pass
+
+    async def start_on_grid(self, grid_s: float = GRID_S) -> None:
+        """Sleep to the next multiple of ``grid_s`` of CLOCK_MONOTONIC and count time from there."""
+        grid = (int(time.monotonic() / grid_s) + 2) * grid_s
+        self.epoch = 0.0
+        await self.sleep_until(grid)
+        self.epoch = grid
+
+
+def set_timer_slack(ns: int = TIMER_SLACK_NS) -> bool:
+    """Cut this process's timer slack (Linux); False where it cannot be set."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+        return int(libc.prctl(_PR_SET_TIMERSLACK, ns, 0, 0, 0)) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def set_fifo_priority(priority: int) -> None:
+    """Run this process SCHED_FIFO at ``priority`` (1..99): woken timers preempt ordinary tasks.
+
+    Needs root or CAP_SYS_NICE; the kernel's RT throttling
+    (``sched_rt_runtime_us``, 95 % by default) still leaves the CPU to others
+    should a node ever spin.
+    """
+    if not 1 <= priority <= 99:
+        raise ConfigError(f"real-time priority must be within 1..99, got {priority}")
+    if not hasattr(os, "sched_setscheduler"):
+        raise ConfigError("SCHED_FIFO is not available on this platform")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except PermissionError:
+        raise ConfigError("--rt-priority needs root or CAP_SYS_NICE") from None
+    except OSError as err:
+        raise ConfigError(f"cannot set SCHED_FIFO priority {priority}: {err.strerror}") from err
+
+
+def new_realtime_loop() -> asyncio.AbstractEventLoop:
+    """An event loop whose timers have microsecond resolution (select() instead of epoll)."""
+    set_timer_slack()
+    return asyncio.SelectorEventLoop(selectors.SelectSelector())
+
+
+def quiet_gc() -> None:
+    """Move everything allocated so far out of the collector's reach.
+
+    A full collection walks every object (cantools' database, numpy, scipy:
+    some 10^5 of them) and pauses the loop for milliseconds; after
+    ``gc.freeze()`` only what the running nodes allocate is ever scanned.
+    """
+    gc.collect()
+    gc.freeze()
+
+
+def run_realtime(main: Callable[[], Coroutine[Any, Any, T]] | Callable[[], Awaitable[T]]) -> T:
+    """Run ``main()`` to completion on a fresh realtime loop."""
+    with asyncio.Runner(loop_factory=new_realtime_loop) as runner:
+        return runner.run(main())  # type: ignore[arg-type]
