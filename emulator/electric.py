@@ -45,6 +45,10 @@ Default parameters and why:
 * friction: 2.5 % PWM to break away, 1.5 % to keep moving;
 * exhaust force: 8 % PWM equivalent at 100 % load on a closed valve; at the
   paper's 2400 rpm / 25 % throttle point (33 % load) about 2.5 %;
+* a fail-safe return spring towards open, 3 % PWM equivalent at the open
+  stop to 3.5 % at the closed stop: above static friction everywhere, so a
+  de-energised actuator opens the valve (30-40 %/s, engine off), and nearly
+  constant, so the ECU's integral holds it wherever the valve is;
 * pulsation: 3 % PWM amplitude at 100 % load;
 * flutter: 1 % of travel amplitude at 100 % load, so about 0.35 % at the
   paper's 2400-3000 rpm / 25 % throttle points, ten times the sensor noise;
@@ -72,6 +76,8 @@ class ElectricParams:
     friction_coulomb_pct: float = 1.5
     exhaust_pct_at_full_load: float = 8.0
     pulsation_pct_at_full_load: float = 3.0
+    return_spring_open_pct: float = 3.0  # fail-safe return spring towards open, at the open stop
+    return_spring_closed_pct: float = 3.5  # ... and at the closed stop
     flutter_pct_at_full_load: float = 1.0  # % of travel, seen by the sensor
     stop_stiffness: float = 2000.0  # % PWM per % penetration
     stop_zeta: float = 0.5
@@ -208,7 +214,10 @@ class ElectricActuator:
         inv_span = 1.0 / (hi - lo)
         load = self.load_pct / 100.0
         exh_full = p.exhaust_pct_at_full_load * load
-        exh0, exh1 = 0.3 * exh_full, 0.7 * exh_full  # force grows with closure
+        # opening forces: exhaust (grows with closure: the pressure acts on the flap) and
+        # the return spring (preloaded at open, stiffer towards closed)
+        exh0 = 0.3 * exh_full + p.return_spring_open_pct
+        exh1 = 0.7 * exh_full + p.return_spring_closed_pct - p.return_spring_open_pct
         puls = p.pulsation_pct_at_full_load * load
         # pulsation sin(phase) advanced by rotation: exact, no sin() per substep
         w_dt = 2.0 * math.pi * self.pulsation_hz * dt

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import random
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,6 +15,8 @@ from emulator.sensor import PositionSensor, SensorParams, g, g_inv
 from emulator.unit import draw_unit
 
 P = ElectricParams()
+# the bare motor and gear train: no return spring, for the tests of eq. (1) and friction
+BARE = replace(P, return_spring_open_pct=0.0, return_spring_closed_pct=0.0)
 
 
 def _run(act: ElectricActuator, duty: float, seconds: float, step: float = 1e-3) -> None:
@@ -36,7 +39,7 @@ def test_command_acts_after_the_dead_time() -> None:
 
 
 def test_static_friction_holds_below_breakaway() -> None:
-    act = ElectricActuator(P, theta0=50.0)
+    act = ElectricActuator(BARE, theta0=50.0)
     _run(act, 50.0 - 0.8 * P.friction_static_pct, 0.5)  # no load: exhaust force zero
     assert act.theta == 50.0 and act.omega == 0.0
     _run(act, 50.0 - 1.5 * P.friction_static_pct, 0.1)
@@ -44,7 +47,7 @@ def test_static_friction_holds_below_breakaway() -> None:
 
 
 def test_steady_speed_is_eq1_gain_times_drive_less_friction() -> None:
-    act = ElectricActuator(P, theta0=20.0)
+    act = ElectricActuator(BARE, theta0=20.0)
     drive = 20.0
     _run(act, 50.0 - drive, 0.02 + 8 * P.T_motor)  # dead time + 8 time constants
     expected = P.K_motor * (drive - P.friction_coulomb_pct)
@@ -70,6 +73,18 @@ def test_exhaust_force_pushes_a_released_valve_open() -> None:
         act.advance_to(k * 1e-3)
     assert act.theta < 1.0  # at (or on) the open stop
     assert act.in_contact == 1
+
+
+def test_return_spring_opens_a_released_valve_with_the_engine_off() -> None:
+    act = ElectricActuator(P, theta0=80.0)
+    act.command(0.0, 50.0, energised=False)
+    for k in range(1, 3001):
+        act.advance_to(k * 1e-3)
+    assert act.theta < 1.0 and act.in_contact == 1  # fail-safe open
+    bare = ElectricActuator(BARE, theta0=80.0)
+    bare.command(0.0, 50.0, energised=False)
+    bare.advance_to(1.0)
+    assert bare.theta == 80.0  # without the spring static friction holds it
 
 
 def test_integration_does_not_depend_on_the_call_period() -> None:
