@@ -139,6 +139,7 @@ class DiagnosticLimits:
     sensor_debounce: int = 10  # samples: 10 ms
     plausibility_error_pct: float = 10.0
     plausibility_samples: int = 300  # 0.3 s of a large tracking error while controlled
+    plausibility_samples_vacuum: int = 2000  # the vacuum valve closes slowly by design (fig. 17: ~0.75 s)
     feedback_timeout_s: float = 0.02  # 20 feedback periods
     engine_timeout_s: float = 0.1  # 10 ENG_Status periods
     heal_samples: int = 50
@@ -197,8 +198,8 @@ class E2EStateMachine:
                 self.state = E2EState.VALID
             else:
                 self.state = E2EState.INIT
-        elif errors <= self.max_error_valid and oks >= self.min_ok_valid:
-            self.state = E2EState.VALID
+        elif errors <= self.max_error_valid and (oks >= self.min_ok_valid or len(self._hist) < self.window):
+            self.state = E2EState.VALID  # the OK quota applies once the window has filled
         else:
             self.state = E2EState.INVALID
         return self.state

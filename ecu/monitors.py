@@ -90,17 +90,18 @@ class Monitors:
         self.limits = lim = limits or DiagnosticLimits()
         self.actuator = actuator if actuator in REACTIONS else "electric"
         heal = lim.heal_samples
+        plaus = lim.plausibility_samples if self.actuator == "electric" else lim.plausibility_samples_vacuum
         self.dtcs: dict[DtcId, Dtc] = {
             DtcId.SENSOR_RANGE_LOW: Dtc(DtcId.SENSOR_RANGE_LOW, lim.sensor_debounce, heal),
             DtcId.SENSOR_RANGE_HIGH: Dtc(DtcId.SENSOR_RANGE_HIGH, lim.sensor_debounce, heal),
-            DtcId.POSITION_PLAUSIBILITY: Dtc(DtcId.POSITION_PLAUSIBILITY, lim.plausibility_samples, heal),
+            DtcId.POSITION_PLAUSIBILITY: Dtc(DtcId.POSITION_PLAUSIBILITY, plaus, heal),
             DtcId.FEEDBACK_TIMEOUT: Dtc(DtcId.FEEDBACK_TIMEOUT, 1, heal),  # the timeout is its debounce
             DtcId.FEEDBACK_E2E: Dtc(DtcId.FEEDBACK_E2E, 1, heal),  # the E2E window is its debounce
             DtcId.ENGINE_SPEED_LOST: Dtc(DtcId.ENGINE_SPEED_LOST, 1, 10),
             DtcId.ENDSTOP_LEARN_FAILED: Dtc(DtcId.ENDSTOP_LEARN_FAILED, 1, 1),
             DtcId.ACTUATOR_FAULT: Dtc(DtcId.ACTUATOR_FAULT, 10, heal),
             DtcId.ACTUATOR_OVERTEMP: Dtc(DtcId.ACTUATOR_OVERTEMP, 10, heal),
-            DtcId.VACUUM_LOW: Dtc(DtcId.VACUUM_LOW, lim.plausibility_samples, heal),
+            DtcId.VACUUM_LOW: Dtc(DtcId.VACUUM_LOW, plaus, heal),
         }
         self.reaction = Reaction.NONE
 

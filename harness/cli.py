@@ -144,6 +144,7 @@ def _identify(args: argparse.Namespace) -> int:
     print(f"unit {args.seed}, open-loop square pulses through WG_Demand (engine off)")
     print(f"K_motor = {r.K_motor:.2f} %/s per % PWM (negative: above 50 % opens)")
     print(f"T_motor = {r.T_motor * 1e3:.1f} ms, L_motor = {r.L_motor * 1e3:.0f} ms")
+    print(f"input offset u0 = {r.u0_pct:+.2f} % PWM (balances the return spring; eq. 1 assumes 0)")
     print(f"model fit (eq. 2): identification data {r.fit_ident_pct:.2f} %, validation data {r.fit_valid_pct:.2f} %")
     return 0
 
@@ -170,8 +171,11 @@ def _fuzz(args: argparse.Namespace) -> int:
         print(f"  over the three receiving nodes: accepted {r.accepted}, rejected and counted {r.rejected}")
         print(f"  unhandled exceptions: {len(r.exceptions)}" + (f"  first: {r.exceptions[0]}" if r.exceptions else ""))
         if integrity:
-            print(f"  state differences from the clean twin: {len(r.mismatches)}")
-        bad += len(r.exceptions) + len(r.mismatches)
+            print(
+                f"  accepted frames that no node had sent: {len(r.foreign)}"
+                + (f"  {r.foreign[0]}" if r.foreign else "")
+            )
+        bad += len(r.exceptions) + len(r.foreign)
     return 0 if bad == 0 else 3
 
 

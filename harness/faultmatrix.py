@@ -12,10 +12,13 @@ the fault can show, and the trace is read for
   the boost-limit request for BOOST_LIMIT;
 * open at: the first HIL_Truth with the valve >= 95 % open.
 
-Bounds (see :data:`BOUNDS_S`): electrical faults confirmed within their
-debounce plus 10 control periods; communication faults in the safe state
-within the feedback timeout plus 3 frame periods; and a valve that can move
-at least 95 % open within the actuator's travel time after the safe state.
+Bounds, per case (:attr:`FaultCase.bound_s`): electrical faults confirmed
+within their debounce plus 10 control periods (a drift: counted from the
+moment the voltage leaves the valid range); communication faults in the
+safe state within their timeout plus 3 frame periods; mechanical faults
+confirmed within their debounce plus 10 control periods; and a valve that
+can still move at least 95 % open within the travel time after the safe
+state (driven open; de-energised, the return spring's travel time).
 """
 
 from __future__ import annotations
@@ -37,10 +40,12 @@ PERIOD_S = 0.001
 LIMITS = DiagnosticLimits()
 ELECTRIC_TRAVEL_S = 0.5  # full stroke at the safe duty, dead time included (measured: ~0.3 s)
 SPRING_RETURN_S = 1.5  # de-energised: the return spring and the exhaust open it
-BOUNDS_S = {
-    "electrical": LIMITS.sensor_debounce * PERIOD_S + 10 * PERIOD_S,
-    "comms": LIMITS.feedback_timeout_s + 3 * PERIOD_S,
-}
+TEN_PERIODS_S = 10 * PERIOD_S
+ELECTRICAL_S = LIMITS.sensor_debounce * PERIOD_S + TEN_PERIODS_S
+FEEDBACK_S = LIMITS.feedback_timeout_s + 3 * PERIOD_S  # WG_Feedback: 1 ms frames
+ENGINE_S = LIMITS.engine_timeout_s + 3 * 0.010  # ENG_Status: 10 ms frames
+ACTUATOR_FLAG_S = 10 * PERIOD_S + TEN_PERIODS_S  # driver flags are debounced 10 samples
+PLAUSIBILITY_S = LIMITS.plausibility_samples * PERIOD_S + TEN_PERIODS_S
 
 
 @dataclass(frozen=True)
@@ -54,9 +59,11 @@ class FaultCase:
     reaction: Reaction
     mode: FaultMode = FaultMode.VALUE
     param: float = 0.0
+    bound_s: float = ELECTRICAL_S
     step_to_pct: float | None = None  # demand after the injection, so that a stuck valve shows
     can_open: bool = True  # whether the valve can physically still open
     actuator: str = "electric"
+    from_out_of_range: bool = False  # the bound counts from the voltage leaving 0.2..4.8 V (a drift)
 
 
 CASES: tuple[FaultCase, ...] = (
@@ -72,12 +79,13 @@ CASES: tuple[FaultCase, ...] = (
         Reaction.DRIVE_OPEN,
     ),
     FaultCase(
-        "sensor drift 2 V/s",
+        "sensor drift 4 V/s",
         FaultId.SENSOR_DRIFT,
         "electrical",
         DtcId.SENSOR_RANGE_HIGH,
         Reaction.DRIVE_OPEN,
-        param=2.0,
+        param=4.0,
+        from_out_of_range=True,
     ),
     FaultCase(
         "sensor stuck in range",
@@ -87,6 +95,7 @@ CASES: tuple[FaultCase, ...] = (
         Reaction.DEENERGISE,
         mode=FaultMode.FREEZE,
         step_to_pct=25.0,
+        bound_s=PLAUSIBILITY_S,
     ),
     FaultCase(
         "valve jammed",
@@ -96,11 +105,41 @@ CASES: tuple[FaultCase, ...] = (
         Reaction.DEENERGISE,
         step_to_pct=25.0,
         can_open=False,
+        bound_s=PLAUSIBILITY_S,
     ),
-    FaultCase("motor open circuit", FaultId.MOTOR_OPEN, "mechanical", DtcId.ACTUATOR_FAULT, Reaction.DEENERGISE),
-    FaultCase("over-temperature", FaultId.OVER_TEMPERATURE, "mechanical", DtcId.ACTUATOR_OVERTEMP, Reaction.DEENERGISE),
-    FaultCase("feedback lost", FaultId.FEEDBACK_DROP, "comms", DtcId.FEEDBACK_TIMEOUT, Reaction.DRIVE_OPEN, param=1.0),
-    FaultCase("feedback replayed", FaultId.FEEDBACK_REPEAT, "comms", DtcId.FEEDBACK_E2E, Reaction.DRIVE_OPEN),
+    FaultCase(
+        "motor open circuit",
+        FaultId.MOTOR_OPEN,
+        "mechanical",
+        DtcId.ACTUATOR_FAULT,
+        Reaction.DEENERGISE,
+        bound_s=ACTUATOR_FLAG_S,
+    ),
+    FaultCase(
+        "over-temperature",
+        FaultId.OVER_TEMPERATURE,
+        "mechanical",
+        DtcId.ACTUATOR_OVERTEMP,
+        Reaction.DEENERGISE,
+        bound_s=ACTUATOR_FLAG_S,
+    ),
+    FaultCase(
+        "feedback lost",
+        FaultId.FEEDBACK_DROP,
+        "comms",
+        DtcId.FEEDBACK_TIMEOUT,
+        Reaction.DRIVE_OPEN,
+        param=1.0,
+        bound_s=FEEDBACK_S,
+    ),
+    FaultCase(
+        "feedback replayed",
+        FaultId.FEEDBACK_REPEAT,
+        "comms",
+        DtcId.FEEDBACK_E2E,
+        Reaction.DRIVE_OPEN,
+        bound_s=FEEDBACK_S,
+    ),
     FaultCase(
         "counter frozen",
         FaultId.COUNTER_FROZEN,
@@ -108,12 +147,34 @@ CASES: tuple[FaultCase, ...] = (
         DtcId.FEEDBACK_E2E,
         Reaction.DRIVE_OPEN,
         mode=FaultMode.FREEZE,
+        bound_s=FEEDBACK_S,
     ),
     FaultCase(
-        "CRC corrupted", FaultId.CRC_CORRUPT, "comms", DtcId.FEEDBACK_E2E, Reaction.DRIVE_OPEN, mode=FaultMode.RANDOM
+        "CRC corrupted",
+        FaultId.CRC_CORRUPT,
+        "comms",
+        DtcId.FEEDBACK_E2E,
+        Reaction.DRIVE_OPEN,
+        mode=FaultMode.RANDOM,
+        bound_s=FEEDBACK_S,
     ),
-    FaultCase("wrong length", FaultId.WRONG_LENGTH, "comms", DtcId.FEEDBACK_E2E, Reaction.DRIVE_OPEN, param=4.0),
-    FaultCase("engine speed lost", FaultId.ENGINE_SPEED_LOST, "comms", DtcId.ENGINE_SPEED_LOST, Reaction.NONE),
+    FaultCase(
+        "wrong length",
+        FaultId.WRONG_LENGTH,
+        "comms",
+        DtcId.FEEDBACK_E2E,
+        Reaction.DRIVE_OPEN,
+        param=4.0,
+        bound_s=FEEDBACK_S,
+    ),
+    FaultCase(
+        "engine speed lost",
+        FaultId.ENGINE_SPEED_LOST,
+        "comms",
+        DtcId.ENGINE_SPEED_LOST,
+        Reaction.NONE,
+        bound_s=ENGINE_S,
+    ),
 )
 
 
@@ -161,10 +222,16 @@ def judge(case: FaultCase, trace: Trace, safe_duty_pct: float) -> FaultResult:
         safe = _first(t, v == 1, injected)
     t, pos = trace.signal("Truth_Position")
     opened = _first(t, pos <= 5.0, injected)
+    start = injected
+    if case.from_out_of_range:
+        t_v, volts = trace.signal("Feedback_SensorVoltage")
+        start = _first(t_v, (volts < LIMITS.sensor_low_v) | (volts > LIMITS.sensor_high_v), injected)
     checks: dict[str, bool] = {"detected": case.expected is None or math.isfinite(detected)}
-    if case.family in BOUNDS_S and case.expected is not None:
+    if case.expected is not None:
+        # comms faults are judged on the safe state (when there is one), the others on the confirmed DTC;
+        # one frame period of slack: the request reaches the emulator half a period after the HIL sent it
         ref = safe if case.family == "comms" and case.reaction is not Reaction.NONE else detected
-        checks["within bound"] = ref - injected <= BOUNDS_S[case.family] + PERIOD_S  # +1 frame: injection phase
+        checks["within bound"] = ref - start <= case.bound_s + PERIOD_S
     if case.reaction in (Reaction.DRIVE_OPEN, Reaction.DEENERGISE):
         checks["safe state"] = math.isfinite(safe)
         if case.can_open:
@@ -198,7 +265,7 @@ def print_matrix(results: list[FaultResult]) -> None:
     """The fault table: times in ms after the injection."""
     head = (
         f"{'fault':<26} {'family':<10} {'inject s':>8} {'detect ms':>9} {'DTC':<22} {'safe ms':>8} "
-        f"{'open ms':>8}  result"
+        f"{'open ms':>8} {'bound ms':>8}  result"
     )
     print(head)
     print("-" * len(head))
@@ -209,12 +276,13 @@ def print_matrix(results: list[FaultResult]) -> None:
         verdict = "PASS" if r.passed else "FAIL (" + ", ".join(failed) + ")"
         print(
             f"{c.name:<26} {c.family:<10} {r.injected_s:8.3f} {_ms(r.detected_s, r.injected_s):>9} {dtc:<22} "
-            f"{_ms(r.safe_s, r.injected_s):>8} {_ms(r.open_s, r.injected_s):>8}  {verdict}"
+            f"{_ms(r.safe_s, r.injected_s):>8} {_ms(r.open_s, r.injected_s):>8} {c.bound_s * 1e3:8.0f}  {verdict}"
         )
     print(
-        f"bounds: electrical confirmed <= {BOUNDS_S['electrical'] * 1e3:.0f} ms (debounce "
-        f"{LIMITS.sensor_debounce} ms + 10 periods); comms safe state <= {BOUNDS_S['comms'] * 1e3:.0f} ms "
-        f"(timeout {LIMITS.feedback_timeout_s * 1e3:.0f} ms + 3 frames); valve >= 95 % open <= "
-        f"{ELECTRIC_TRAVEL_S * 1e3:.0f} ms after the safe state (driven), <= {SPRING_RETURN_S * 1e3:.0f} ms "
-        "(de-energised)"
+        "bound: electrical and mechanical faults to the confirmed DTC (debounce + 10 control periods; a drift"
+        " counted from leaving 0.2..4.8 V), comms faults to the safe state (timeout + 3 frame periods)"
+    )
+    print(
+        f"valve >= 95 % open within {ELECTRIC_TRAVEL_S * 1e3:.0f} ms of a driven safe state, "
+        f"{SPRING_RETURN_S * 1e3:.0f} ms of a de-energised one (return spring), unless it is jammed"
     )

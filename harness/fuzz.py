@@ -6,10 +6,13 @@ Two checks, both with seeded randomness:
   random bytes, known IDs with random bytes *and a valid CRC*, error /
   remote / extended / FD frames) is put on the bus of a running emulator,
   ECU and harness node; every tick must complete;
-* integrity: frames that must be rejected (bad CRC, wrong length, unknown
-  IDs, bus-level junk, out-of-range values under a valid CRC) are
-  interleaved with a well-behaved stream; the nodes' application state must
-  be exactly that of a twin bench that only saw the well-behaved stream.
+* integrity: only frames that must be rejected (bad CRC, wrong length,
+  unknown IDs, bus-level junk, out-of-range values under a valid CRC) are
+  added to the nodes' own traffic, and every frame a receive path hands to
+  its node's logic must be one a node really sent: no byte of a rejected
+  frame reaches the application.  (Rejected frames do change what they are
+  meant to change: the error counters and the E2E state machine, which may
+  well put the ECU into its safe state under such a storm.)
 
 The nodes are ticked directly (their ``tick(now)`` is synchronous), so a
 million frames take seconds, not an event loop's worth of overhead.
@@ -24,8 +27,8 @@ from dataclasses import dataclass, field
 
 import can
 
-from dbc.codec import Codec, default_codec
-from dbc.e2e import e2e_crc
+from dbc.codec import Codec, Decoded, default_codec
+from dbc.e2e import E2EStatus, e2e_crc
 from ecu.node import EcuNode
 from emulator.node import EmulatorNode
 from emulator.unit import draw_unit
@@ -33,8 +36,6 @@ from harness.hil import HilNode
 from harness.node import Node
 
 _channels = itertools.count(1)
-# frames that report rejections: they differ from the clean twin by design
-_REPORTS = frozenset({"ECU_RxStats", "HIL_FaultStatus"})
 
 
 class _FixedClock:
@@ -60,7 +61,7 @@ class FuzzReport:
     kinds: Counter[str] = field(default_factory=Counter)
     rejected: int = 0
     accepted: int = 0
-    mismatches: list[str] = field(default_factory=list)
+    foreign: list[str] = field(default_factory=list)  # accepted frames no node had sent
 
 
 class _Bench:
@@ -83,6 +84,29 @@ class _Bench:
         self.hil.set_engine(2400.0, 25.0)
         self.injector = self.buses[3]
         self.k = 0
+        self.sent: set[tuple[int, bytes]] = set()
+        self.foreign: list[tuple[str, int, bytes]] = []
+        for node in (self.emulator, self.ecu, self.hil):
+            self._watch(node)
+
+    def _watch(self, node: Node) -> None:
+        """Record what the node sends, and flag accepted frames that nobody sent."""
+        port = node.port
+        send_frame = port.send_frame
+        decode = port.receiver.decode
+
+        def sending(fid: int, data: bytes, now: float) -> can.Message:
+            self.sent.add((fid, bytes(data)))
+            return send_frame(fid, data, now)
+
+        def receiving(fid: int, data: bytes | bytearray) -> Decoded:
+            decoded = decode(fid, data)
+            if decoded.status is E2EStatus.OK and (fid, bytes(data)) not in self.sent:
+                self.foreign.append((node.name, fid, bytes(data)))
+            return decoded
+
+        port.send_frame = sending  # type: ignore[method-assign]
+        port.receiver.decode = receiving  # type: ignore[method-assign,assignment]
 
     def tick(self) -> None:
         t = self.k * 0.001
@@ -94,26 +118,6 @@ class _Bench:
             node.k = self.k if node is not self.hil else self.k // 10
             node.tick(t)
         self.k += 1
-
-    def state(self) -> tuple[object, ...]:
-        """The application state a rejected frame must not touch."""
-        app = self.ecu.app
-        act = self.emulator.actuator
-        return (
-            app.demand_mode,
-            app.demand_pct,
-            app.request,
-            app.voltage_v,
-            app.engine_rpm,
-            app.engine_load_pct,
-            app.mode,
-            round(app.duty_pct, 9),
-            act.theta,
-            act.omega,
-            self.emulator.engine.target_rpm,
-            sorted(self.emulator.faults.active),
-            sorted((k, v) for k, v in self.hil.latest.items() if k not in _REPORTS),
-        )
 
     def close(self) -> None:
         for bus in self.buses:
@@ -164,13 +168,12 @@ def _random_frame(rng: random.Random, codec: Codec, specs: list, must_reject: bo
 
 
 def fuzz(frames: int, seed: int = 0, per_tick: int = 8, integrity: bool = True) -> FuzzReport:
-    """Put ``frames`` fuzz frames on a running bench; with ``integrity``, compare against a clean twin."""
+    """Put ``frames`` fuzz frames on a running bench; ``integrity``: only must-reject frames, provenance checked."""
     codec = default_codec()
     rng = random.Random(f"fuzz-{seed}")
     report = FuzzReport()
     specs = list(codec.specs.values())
-    # integrity runs only must-reject frames; the robustness run mixes in valid CRCs
-    bench, twin = _Bench(codec, seed), _Bench(codec, seed) if integrity else None
+    bench = _Bench(codec, seed)
     try:
         while report.frames < frames:
             for _ in range(min(per_tick, frames - report.frames)):
@@ -183,16 +186,13 @@ def fuzz(frames: int, seed: int = 0, per_tick: int = 8, integrity: bool = True) 
             except Exception as err:  # the finding the fuzzer exists for
                 report.exceptions.append(f"tick {bench.k}: {err!r}")
                 bench.k += 1
-            if twin is not None:
-                twin.tick()
-                if bench.state() != twin.state() and len(report.mismatches) < 5:
-                    report.mismatches.append(f"tick {bench.k}: state differs from the clean twin")
             report.ticks += 1
         stats = [bench.emulator.port.stats, bench.ecu.port.stats, bench.hil.port.stats]
         report.rejected = sum(s.unknown_id + s.malformed + sum(c.errors for c in s.per_message.values()) for s in stats)
         report.accepted = sum(sum(c.ok for c in s.per_message.values()) for s in stats)
+        if integrity:
+            report.foreign = [f"{n} accepted {fid:03X}#{d.hex()}" for n, fid, d in bench.foreign[:5]]
+            report.foreign += [f"... {len(bench.foreign) - 5} more"] if len(bench.foreign) > 5 else []
     finally:
         bench.close()
-        if twin is not None:
-            twin.close()
     return report

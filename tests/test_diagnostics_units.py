@@ -71,6 +71,13 @@ def test_e2e_state_machine_walks_nodata_init_valid_invalid() -> None:
     assert sm.check(True) is E2EState.VALID  # recovered once the window is clean enough
 
 
+def test_e2e_state_machine_never_leaves_valid_on_a_clean_stream() -> None:
+    sm = E2EStateMachine()
+    states = [sm.check(True) for _ in range(100)]
+    assert states[:2] == [E2EState.INIT, E2EState.INIT]
+    assert set(states[2:]) == {E2EState.VALID}
+
+
 def _inputs(**kw: object) -> Inputs:
     base = dict(
         voltage_v=2.5,
@@ -113,7 +120,8 @@ def test_each_monitor_sets_its_dtc_and_reaction(
     for k in range(400):
         mon.sample(k * 1e-3, _inputs())
     assert not mon.any_active and mon.reaction is Reaction.NONE
-    for k in range(400, 800):
+    samples = 2500 if actuator == "vacuum" else 400  # the vacuum plausibility debounce is 2 s
+    for k in range(400, 400 + samples):
         got = mon.sample(k * 1e-3, _inputs(**inputs))
     failed = {i for i, d in mon.dtcs.items() if d.failed}
     assert failed == {dtc}

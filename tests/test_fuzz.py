@@ -63,25 +63,24 @@ def test_fuzz_robustness_mixture() -> None:
 def test_fuzz_rejected_frames_leave_the_state_alone() -> None:
     report = fuzz(20_000, seed=4, integrity=True)
     assert report.exceptions == []
-    assert report.mismatches == []
+    assert report.foreign == []
+    assert report.accepted > 5000  # the nodes' own traffic went on
     assert set(report.kinds) == {"garbage", "bad-crc", "bad-length", "bus-junk", "out-of-range"}
 
 
-def test_the_integrity_check_sees_an_accepted_frame() -> None:
-    """The twin comparison has teeth: one valid WG_Demand on one bench only is found."""
-    a, b = _Bench(CODEC, seed=5), _Bench(CODEC, seed=5)
+def test_the_integrity_check_sees_a_frame_nobody_sent() -> None:
+    """The provenance check has teeth: one valid WG_Demand from outside the nodes is found."""
+    bench = _Bench(CODEC, seed=5)
     try:
         for _ in range(20):
-            a.tick()
-            b.tick()
-        assert a.state() == b.state()
+            bench.tick()
+        assert bench.foreign == []
         fid, data = CODEC.encode(
             "WG_Demand", {"Demand_Mode": 1, "Demand_Position": 77.0, "Demand_Request": 0, "Demand_Duty": 50.0}, 3
         )
-        a.injector.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
-        a.tick()
-        b.tick()
-        assert a.state() != b.state()
+        bench.injector.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+        bench.tick()
+        assert [(name, f) for name, f, _ in bench.foreign] == [("ecu", fid)]
+        assert bench.ecu.app.demand_pct == 77.0
     finally:
-        a.close()
-        b.close()
+        bench.close()
