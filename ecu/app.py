@@ -58,6 +58,11 @@ class Calibration:
         return 100.0 * (self.v_open - voltage_v) / (self.v_open - self.v_closed)
 
 
+# the duty that drives each actuator open: the electric motor opens above
+# 50 %; the vacuum EPC applies full vacuum (opens) at 0 %
+SAFE_OPEN_DUTY_PCT = {"electric": 65.0, "vacuum": 0.0}
+
+
 @dataclass(frozen=True)
 class EcuConfig:
     """What the ECU is flashed with."""
@@ -67,7 +72,7 @@ class EcuConfig:
     controller_params: Any = None
     calibration: Calibration = Calibration()
     feedback_timeout_s: float = 0.02  # 20 feedback periods
-    safe_open_duty_pct: float = 65.0  # drive towards open without feedback
+    safe_open_duty_pct: float | None = None  # drive towards open without feedback; None: SAFE_OPEN_DUTY_PCT
 
 
 class EcuApp:
@@ -79,6 +84,10 @@ class EcuApp:
         if name is None:
             raise ConfigError(f"no default controller for actuator {cfg.actuator!r}")
         self.controller = make_controller(name, cfg.controller_params)
+        safe = cfg.safe_open_duty_pct if cfg.safe_open_duty_pct is not None else SAFE_OPEN_DUTY_PCT.get(cfg.actuator)
+        if safe is None:
+            raise ConfigError(f"no safe-state duty for actuator {cfg.actuator!r}")
+        self.safe_open_duty_pct = safe
         self.calibration = cfg.calibration
         self.mode = Mode.INIT
         self.demand_mode = DemandMode.STANDBY
@@ -117,7 +126,7 @@ class EcuApp:
         if self.voltage_v is None:
             return self._output(Mode.INIT, False, 50.0)
         if not fresh:
-            return self._output(Mode.SAFE_STATE, True, self.cfg.safe_open_duty_pct)
+            return self._output(Mode.SAFE_STATE, True, self.safe_open_duty_pct)
         measured = self.calibration.position(self.voltage_v)
         self.position_pct = measured
         ctl = self.controller

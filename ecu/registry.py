@@ -6,7 +6,9 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from dbc.errors import ConfigError
+from ecu.direction_aware import DirectionAwareController
 from ecu.electric import ElectricController, ElectricControllerParams
+from ecu.lambda_pi import LambdaPIController
 
 
 class PositionController(Protocol):
@@ -26,12 +28,22 @@ def _lqr(params: Any = None) -> PositionController:
     return ElectricController(params if params is not None else ElectricControllerParams())
 
 
+def _lambda_pi(params: Any = None) -> PositionController:
+    return LambdaPIController(params)
+
+
+def _direction_aware(params: Any = None) -> PositionController:
+    return DirectionAwareController(params)
+
+
 CONTROLLERS: dict[str, Callable[[Any], PositionController]] = {
     "lqr": _lqr,
+    "lambda-pi": _lambda_pi,
+    "direction-aware": _direction_aware,
 }
 
 # the controller an actuator gets unless told otherwise
-DEFAULT_CONTROLLER = {"electric": "lqr"}
+DEFAULT_CONTROLLER = {"electric": "lqr", "vacuum": "lambda-pi"}
 
 
 def make_controller(name: str, params: Any = None) -> PositionController:
