@@ -8,14 +8,20 @@ from typing import Any
 from dbc.errors import ConfigError
 from emulator.electric import ElectricActuator
 from emulator.unit import Unit
+from emulator.vacuum import VacuumActuator
 
 
 def _electric(unit: Unit, theta0: float | None) -> ElectricActuator:
     return ElectricActuator(unit.electric, unit.theta_open, unit.theta_closed, theta0)
 
 
+def _vacuum(unit: Unit, theta0: float | None) -> VacuumActuator:
+    return VacuumActuator(unit.vacuum, unit.theta_open, unit.theta_closed, theta0)
+
+
 ACTUATORS: dict[str, Callable[[Unit, float | None], Any]] = {
     "electric": _electric,
+    "vacuum": _vacuum,
 }
 
 
