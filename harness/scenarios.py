@@ -15,6 +15,7 @@ from typing import Any
 
 from dbc.errors import ConfigError
 from ecu.app import EcuConfig
+from ecu.lambda_pi import LambdaPIParams
 from harness.metrics import StepMetrics, StepSpec, step_metrics
 from harness.sim import SimBench, run_in_sim_time
 from harness.trace import Trace
@@ -134,6 +135,55 @@ register(
         paper_figure="16",
     )
 )
+
+# vacuum wastegate: figs. 17-19 with the lambda-tuned PI (eq. 19/20) for each
+# lam of the paper, and the same steps with the direction-aware controller.
+# No fig. 14 spec: the paper shows these, it does not set limits for them.
+VACUUM_LAMBDAS = (0.6, 0.8, 1.0, 1.5)
+FIG19_STEPS = (
+    Step(0.0, 30.0),
+    Step(1.0, 70.0),
+    Step(2.5, 45.0),
+    Step(4.0, 85.0),
+    Step(5.5, 20.0),
+    Step(7.0, 60.0),
+    Step(8.5, 35.0),
+)
+for _what, _fig, _steps, _dur, _rpm, _thr in (
+    ("step 20 -> 75 % at 2400 rpm, 30 % throttle", "17", (Step(0.0, 20.0), Step(0.5, 75.0)), 3.0, 2400.0, 30.0),
+    ("step 85 -> 25 % at 2400 rpm, 30 % throttle", "18", (Step(0.0, 85.0), Step(0.5, 25.0)), 3.0, 2400.0, 30.0),
+    ("a sequence of steps at 3000 rpm, 25 % throttle", "19", FIG19_STEPS, 10.0, 3000.0, 25.0),
+):
+    for _lam in VACUUM_LAMBDAS if _fig != "19" else (0.8,):
+        register(
+            Scenario(
+                f"fig{_fig}-l{_lam}",
+                f"vacuum wastegate, {_what}, lambda PI, lam = {_lam}",
+                _steps,
+                _dur,
+                actuator="vacuum",
+                controller="lambda-pi",
+                controller_params=LambdaPIParams(lam=_lam),
+                engine_rpm=_rpm,
+                throttle_pct=_thr,
+                spec=None,
+                paper_figure=_fig,
+            )
+        )
+    register(
+        Scenario(
+            f"fig{_fig}-da",
+            f"vacuum wastegate, {_what}, direction-aware controller",
+            _steps,
+            _dur,
+            actuator="vacuum",
+            controller="direction-aware",
+            engine_rpm=_rpm,
+            throttle_pct=_thr,
+            spec=None,
+            paper_figure=_fig,
+        )
+    )
 
 
 async def play(bench: SimBench, scenario: Scenario) -> None:

@@ -1,0 +1,92 @@
+"""Figs. 17-19 on the simulated-time bench: the lambda PI as the paper reports it, the direction-aware law beyond it."""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+
+import matplotlib.image
+import numpy as np
+import pytest
+
+from harness.cli import main as wgbench
+from harness.scenarios import SCENARIOS, VACUUM_LAMBDAS, run_scenario
+from harness.vacuum_figures import StepFigures, figures, names
+
+
+@cache
+def fig(name: str, seed: int = 1) -> tuple[StepFigures, ...]:
+    return tuple(figures(run_scenario(name, seed=seed)))
+
+
+def test_every_vacuum_scenario_is_registered_without_a_fig14_spec() -> None:
+    for name in names():
+        scn = SCENARIOS[name]
+        assert scn.actuator == "vacuum" and scn.spec is None
+    assert SCENARIOS["fig19-l0.8"].engine_rpm == 3000.0 and SCENARIOS["fig19-l0.8"].throttle_pct == 25.0
+    assert SCENARIOS["fig17-l0.6"].engine_rpm == 2400.0 and SCENARIOS["fig17-l0.6"].throttle_pct == 30.0
+
+
+@pytest.mark.parametrize("figure", ["17", "18"])
+def test_lambda_pi_does_not_saturate_for_lambda_of_one_and_more(figure: str) -> None:
+    """Figs. 17/18 captions: "when lam >= 1 the control signal does not saturate"."""
+    for lam in VACUUM_LAMBDAS:
+        (step,) = fig(f"fig{figure}-l{lam}")
+        if lam >= 1.0:
+            assert not step.saturated, (lam, step)
+    # and below 1 it does, on the opening step, where the kick meets the high gain near closed
+    assert fig("fig18-l0.6")[0].saturated and fig("fig18-l0.8")[0].saturated
+
+
+def test_lambda_pi_closing_first_reaches_the_reference_after_about_0_75_s() -> None:
+    """Fig. 17: every lam reaches 75 % for the first time some 0.75 s after the step (here 0.8-1.2 s)."""
+    firsts = [fig(f"fig17-l{lam}")[0].first_reach_s for lam in VACUUM_LAMBDAS]
+    for t in firsts:
+        assert 0.6 <= t <= 1.3, firsts
+    assert firsts == sorted(firsts)  # a larger lam is a slower loop
+
+
+def test_lambda_pi_opening_is_faster_than_closing() -> None:
+    """Section 7: closing works against the exhaust flow, opening is carried by it."""
+    for lam in VACUUM_LAMBDAS:
+        closing, opening = fig(f"fig17-l{lam}")[0], fig(f"fig18-l{lam}")[0]
+        assert opening.rise_s < closing.rise_s / 3.0
+        assert opening.first_reach_s < closing.first_reach_s / 3.0
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_direction_aware_closes_twice_as_fast_without_more_overshoot(seed: int) -> None:
+    """Fig. 17 step: settling (2 % band) at most half the lam = 0.8 PI's, overshoot no larger."""
+    (pi,) = fig("fig17-l0.8", seed)
+    (da,) = fig("fig17-da", seed)
+    assert math.isfinite(da.settling_s)
+    assert da.settling_s <= 0.5 * pi.settling_s, (da, pi)
+    assert da.overshoot_pct <= pi.overshoot_pct, (da, pi)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_direction_aware_is_no_worse_opening(seed: int) -> None:
+    (pi,) = fig("fig18-l0.8", seed)
+    (da,) = fig("fig18-da", seed)
+    assert math.isfinite(da.settling_s)
+    assert da.settling_s <= pi.settling_s and da.overshoot_pct <= pi.overshoot_pct, (da, pi)
+
+
+def test_fig19_sequence() -> None:
+    """Fig. 19: the PI overshoots on most steps; the direction-aware law settles every one of them."""
+    pi, da = fig("fig19-l0.8"), fig("fig19-da")
+    assert len(pi) == len(da) == 6
+    assert sum(s.overshoot_pct > 2.0 for s in pi) >= 3
+    for s in da:
+        assert s.settling_s < 1.4, s
+    assert np.mean([s.settling_s for s in da]) < 0.8
+
+
+def test_plot_draws_a_vacuum_scenario_in_the_papers_layout(tmp_path) -> None:
+    png = tmp_path / "fig17.png"
+    assert wgbench(["run", "fig17-l0.8", "--plot", str(png)]) == 0  # no spec: nothing to fail
+    assert png.stat().st_size > 20_000
+    img = matplotlib.image.imread(png)
+    assert img.shape[0] > 400 and img.shape[1] > 600
+    # not a blank canvas: two panels of curves and text
+    assert float(np.std(img[..., :3])) > 0.05
