@@ -3,24 +3,25 @@
 Async tests run in **simulated time** by default: pytest-asyncio builds their
 loop with :class:`harness.clock.SimEventLoop`, so ``await asyncio.sleep(1)``
 or ``bench.run_for(1)`` costs CPU, not wall time, and is deterministic.
-Tests marked ``realtime`` get an ordinary loop instead.
+Tests marked ``realtime`` get the real-time loop of the bench instead
+(:func:`harness.realtime.new_realtime_loop`: wall clock, microsecond timers).
 """
 
 from __future__ import annotations
 
-import asyncio
 from collections.abc import Iterator, Mapping
 from typing import Any
 
 import pytest
 
 from harness.clock import SimEventLoop
+from harness.realtime import new_realtime_loop
 from harness.simbus import SimBus
 
 
 def pytest_asyncio_loop_factories(config: pytest.Config, item: pytest.Item) -> Mapping[str, Any]:
     if item.get_closest_marker("realtime") is not None:
-        return {"realtime": asyncio.SelectorEventLoop}
+        return {"realtime": new_realtime_loop}
     return {"sim": SimEventLoop}
 
 

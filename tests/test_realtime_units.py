@@ -1,0 +1,267 @@
+"""Real-time bench parts that need no second process: bus specs and the loopback rule,
+the real-time clock, physics under late ticks, bus load, profiles, the signal table."""
+
+from __future__ import annotations
+
+import asyncio
+import random
+import selectors
+import time
+
+import can
+import numpy as np
+import pytest
+
+from dbc.codec import default_codec
+from dbc.errors import BusSetupError, ConfigError
+from emulator.engine import Engine
+from emulator.node import EmulatorNode
+from emulator.unit import draw_unit
+from harness import buses
+from harness.busload import bus_load, frame_bits
+from harness.clock import LoopClock
+from harness.monitor import SignalTable
+from harness.node import BusPort, Node, run_lockstep
+from harness.profile import Step, parse_json_profile, parse_profile
+from harness.realtime import RealtimeClock, new_realtime_loop
+from harness.rtnode import ecu_calibration
+
+# --- --bus specs and the udp_multicast safety rule ------------------------------------
+
+
+def test_bus_spec_parsing() -> None:
+    spec = buses.parse_bus("udp_multicast:239.74.71.1,port=43999,hop_limit=0")
+    assert (spec.interface, spec.channel) == ("udp_multicast", "239.74.71.1")
+    assert spec.options == {"port": 43999, "hop_limit": 0}
+    assert buses.parse_bus("socketcan:vcan0") == buses.BusSpec("socketcan", "vcan0")
+    assert buses.parse_bus("udp_multicast") == buses.BusSpec("udp_multicast", None)
+    assert buses.parse_bus(None) == buses.BusSpec()
+    for bad in (":vcan0", "socketcan:vcan0,bitrate", "socketcan:vcan0,=1"):
+        with pytest.raises(BusSetupError):
+            buses.parse_bus(bad)
+
+
+@pytest.mark.parametrize("group", ["ff15:7079:7468:6f6e:6465:6d6f:6d63:6173", "224.0.0.1", "239.74.163", "lo"])
+def test_only_admin_scoped_ipv4_groups(group: str) -> None:
+    with pytest.raises(BusSetupError):
+        buses.check_multicast(group, allow_lan=True)
+
+
+def test_udp_multicast_refused_unless_routed_via_lo(monkeypatch: pytest.MonkeyPatch) -> None:
+    opened: list[dict[str, object]] = []
+
+    class NoSocket:
+        def __init__(self, **kw: object) -> None:
+            opened.append(kw)
+
+        def fileno(self) -> int:
+            return -1
+
+    monkeypatch.setattr(can, "Bus", NoSocket)
+    monkeypatch.setattr(buses, "multicast_route_dev", lambda group: "eth0")
+    with pytest.raises(BusSetupError, match="routes via dev eth0, not lo"):
+        buses.open_bus(f"udp_multicast:{buses.TEST_GROUP}")
+    monkeypatch.setenv("CAN_INTERFACE", "udp_multicast")  # python-can's own configuration is checked too
+    with pytest.raises(BusSetupError, match="not lo"):
+        buses.open_bus(None)
+    assert opened == []  # no socket was ever created
+    monkeypatch.setattr(buses, "multicast_route_dev", lambda group: "lo")
+    buses.open_bus(f"udp_multicast:{buses.TEST_GROUP}")
+    (config,) = opened
+    assert config["channel"] == buses.TEST_GROUP and config["hop_limit"] == 0  # TTL 0: this host only
+
+
+def test_route_check_asks_the_kernel() -> None:
+    dev = buses.multicast_route_dev(buses.TEST_GROUP)
+    assert dev and " " not in dev
+
+
+def test_a_bus_that_cannot_open_is_one_bench_error() -> None:
+    with pytest.raises(BusSetupError, match="cannot open bus socketcan:wgb-no-such-if"):
+        buses.open_bus("socketcan:wgb-no-such-if")
+    with pytest.raises(BusSetupError, match="nosuch"):
+        buses.open_bus("nosuch:x")
+
+
+def test_no_bus_and_no_configuration(monkeypatch: pytest.MonkeyPatch) -> None:
+    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_CONFIG"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setattr(can.util, "load_file_config", lambda *a, **k: {})
+    monkeypatch.setattr(can, "rc", {})
+    with pytest.raises(BusSetupError, match="no --bus given"):
+        buses.open_bus(None)
+
+
+# --- the real-time clock ----------------------------------------------------------------
+
+
+def test_realtime_loop_uses_a_microsecond_timer() -> None:
+    loop = new_realtime_loop()
+    try:
+        assert isinstance(loop._selector, selectors.SelectSelector)  # type: ignore[attr-defined]
+    finally:
+        loop.close()
+
+
+class _Counter(Node):
+    period_s = 0.001
+    name = "counter"
+
+    def __init__(self, clock: RealtimeClock) -> None:
+        super().__init__(clock, None)  # type: ignore[arg-type]  # ticks touch no bus
+        self.times: list[float] = []
+
+    def tick(self, now: float) -> None:
+        self.times.append(now)
+
+
+@pytest.mark.realtime
+@pytest.mark.asyncio
+async def test_realtime_clock_ticks_on_absolute_deadlines() -> None:
+    clock = RealtimeClock()
+    await clock.start_on_grid()
+    assert clock.epoch / 0.01 == pytest.approx(round(clock.epoch / 0.01), abs=1e-6)  # on the shared 10 ms grid
+    assert 0.0 <= clock.now() < 0.05  # time counts from the epoch, like simulated time
+    node = _Counter(clock)
+    task = asyncio.create_task(run_lockstep(clock, [node], 0.001))
+    await asyncio.sleep(0.3)
+    task.cancel()
+    with pytest.raises(asyncio.CancelledError):
+        await task
+    t = np.asarray(node.times)
+    # gross bounds only (2 busy cores): ~300 ticks, deadlines absolute so the
+    # mean period is 1 ms whatever the single-tick lateness
+    assert 200 <= t.size <= 302
+    assert np.mean(np.diff(t)) == pytest.approx(0.001, rel=0.1)
+    assert node.loop_stats.percentile(50) < 1e-3
+
+
+@pytest.mark.realtime
+@pytest.mark.asyncio
+async def test_loop_clock_and_realtime_clock_agree_on_the_wall() -> None:
+    clock, loop_clock = RealtimeClock(), LoopClock()
+    t0, l0, w0 = clock.now(), loop_clock.now(), time.monotonic()
+    await clock.sleep_until(t0 + 0.02)
+    assert clock.now() - t0 == pytest.approx(time.monotonic() - w0, abs=1e-4)
+    assert loop_clock.now() - l0 == pytest.approx(time.monotonic() - w0, abs=2e-3)
+
+
+def test_clock_refuses_a_silly_spin() -> None:
+    with pytest.raises(ValueError):
+        RealtimeClock(spin_s=0.01)
+
+
+# --- a late tick is latency, never wrong physics ----------------------------------------
+
+
+def _emulator_run(tick_times: list[float]) -> float:
+    codec = default_codec()
+    channel = f"phys-{random.random()}"
+    bus_emu = can.Bus(interface="wgsim", channel=channel, preserve_timestamps=True)
+    bus_ecu = can.Bus(interface="wgsim", channel=channel, preserve_timestamps=True)
+    try:
+        node = EmulatorNode(
+            RealtimeClock(),
+            EmulatorNode.make_port(bus_emu, codec),
+            draw_unit(4),
+            noise_seed=4,
+            theta0=30.0,
+            engine=Engine(speed_rpm=2400.0, throttle_pct=25.0),
+        )
+        ecu = BusPort(bus_ecu, codec, ("WG_Feedback",), ("WG_Command",))
+        for k, now in enumerate(tick_times):
+            ecu.send("WG_Command", {"Command_Mode": 1, "Command_Duty": 42.0}, now)  # closing, constant
+            node.k = k
+            node.tick(now)
+        return float(node.actuator.position_pct)
+    finally:
+        bus_emu.shutdown()
+        bus_ecu.shutdown()
+
+
+def test_late_ticks_integrate_over_the_elapsed_time() -> None:
+    end = 0.25
+    regular = [k * 0.001 for k in range(int(end / 0.001) + 1)]
+    rng = random.Random(11)
+    jittered = sorted({0.0, end} | {min(end, t + rng.uniform(0.0, 0.0009)) for t in regular[1:] if rng.random() > 0.1})
+    jittered = [t for t in jittered if not 0.100 < t < 0.106] + [end]  # and one 6 ms stall
+    jittered = sorted(set(jittered))
+    assert len(jittered) < len(regular) - 20
+    y_regular, y_late = _emulator_run(regular), _emulator_run(jittered)
+    assert abs(y_regular - 30.0) > 5.0  # the valve did move
+    assert y_late == pytest.approx(y_regular, abs=0.02)
+
+
+# --- bus load ------------------------------------------------------------------------------
+
+
+def test_frame_bits_known_values() -> None:
+    assert [frame_bits(n) for n in (0, 4, 8)] == [47, 79, 111]
+    assert [frame_bits(n, worst_case=True) for n in (0, 4, 8)] == [55, 95, 135]
+    with pytest.raises(ValueError):
+        frame_bits(9)
+
+
+def test_dbc_bus_load_from_cycle_times() -> None:
+    load = bus_load()
+    assert load.bitrate == 500_000
+    # by hand from the DBC: 1 ms: WG_Command (4 B), WG_Feedback (6 B); 10 ms: two 6-byte and
+    # four 8-byte messages; 100 ms: five 8-byte messages; events not counted
+    nominal = 1000 * (79 + 95) + 100 * (2 * 95 + 4 * 111) + 10 * (5 * 111)
+    worst = 1000 * (95 + 115) + 100 * (2 * 115 + 4 * 135) + 10 * (5 * 135)
+    assert load.nominal_pct == pytest.approx(100 * nominal / 500_000)
+    assert load.worst_pct == pytest.approx(100 * worst / 500_000)
+    assert load.frames_per_s == pytest.approx(2000 + 600 + 50)
+
+
+# --- demand profiles -----------------------------------------------------------------------
+
+
+def test_profile_text_and_json() -> None:
+    text = "# t, demand, rpm, throttle\n0, 80, 2400\n0.5 25\n1.0, 25, 3000, 40  # faster\n"
+    assert parse_profile(text) == [Step(0.0, 80.0, 2400.0), Step(0.5, 25.0), Step(1.0, 25.0, 3000.0, 40.0)]
+    rows = '[{"t": 0, "demand": 80, "rpm": 2400}, [0.5, 25]]'
+    assert parse_json_profile(rows) == [Step(0.0, 80.0, 2400.0), Step(0.5, 25.0)]
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("0, 80\n0.5, 120\n", r"p:2: demand % 120 outside"),
+        ("0, 80\nx, 20\n", r"p:2: time 'x' is not a number"),
+        ("1, 80\n0.5, 20\n", "must not decrease"),
+        ("0, 80, 2400, 20, 9\n", "got 5 fields"),
+        ("# nothing\n", "no steps"),
+        ("0, nan\n", "outside"),
+    ],
+)
+def test_profile_errors_name_the_line(text: str, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        parse_profile(text, "p")
+
+
+# --- the monitor's table -------------------------------------------------------------------
+
+
+def test_signal_table_latest_values_and_e2e() -> None:
+    codec = default_codec()
+    table = SignalTable(codec)
+    values = {"Command_Mode": 1, "Command_Duty": 61.25}
+    for counter in (0, 1, 3):  # one frame lost between 1 and 3
+        table.update(counter * 0.001, *codec.encode("WG_Command", values, counter))
+    fid, data = codec.encode("WG_Command", {"Command_Mode": 0, "Command_Duty": 50.0}, 4)
+    table.update(0.004, fid, bytes([data[0] ^ 0xFF]) + data[1:])  # CRC broken: counted, value kept
+    table.update(0.005, 0x7FF, b"\x00")
+    assert table.value("Command_Duty") == pytest.approx(61.25)
+    view = table.views[fid]
+    assert (view.count, view.counters.lost, view.counters.crc_errors) == (4, 1, 1)
+    text = table.render()
+    assert "WG_Command (0x110)" in text and "E2E WRONG_CRC" in text and "lost 1" in text
+    assert "DRIVE (1)" in text and "61.25 %" in text and "0x7FF x1" in text
+
+
+def test_ecu_calibration_is_the_units_eol_sheet() -> None:
+    assert ecu_calibration(None).source == "nominal"
+    cal = ecu_calibration(5)
+    assert (cal.v_closed, cal.v_open) == draw_unit(5).stop_voltages()
+    assert cal.source == "eol"
