@@ -49,14 +49,18 @@ Default parameters and why (the paper gives structure, not values):
 * ambient 100 kPa; camshaft pump holds the tank at 15 kPa (85 kPa vacuum,
   typical of a brake-vacuum pump), tank 20x the actuator volume, pump
   recovery 4 s;
-* EPC: 8 ms dead time (solenoid PWM period plus pneumatic transport); dead
-  zones below 8 % and above 92 % duty; 75 kPa regulated vacuum at the low
-  end; play half-width 3 % duty (about 2.7 kPa of fig. 3 hysteresis);
-  evacuation 40 ms, main vent 25 ms, bleed 0.6 s, pilot threshold 8 kPa,
-  main vent held open within 3 % of full duty;
-* diaphragm: the valve lifts at 15 kPa pressure difference (preload) and is
-  fully open at 55 kPa (40 kPa span over the nominal stroke); friction band
-  0.4 % of travel; mechanical lag 20 ms; 5 N per kPa on the seat
+* EPC: 5 ms dead time (pneumatic transport) and a 15 ms lag of the
+  solenoid's mean force on the PWM, so a single short output glitch does not
+  move the regulator; dead zones below 5 % and above 95 % duty; 80 kPa
+  regulated vacuum at the low end (the tank must exceed it); play half-width
+  2 % duty, about 1.8 kPa each way of fig. 3 hysteresis; evacuation 60 ms,
+  main vent 25 ms, bleed 0.6 s (the creep of fig. 6), pilot threshold
+  8 kPa, main vent held open within 3 % of full duty;
+* diaphragm: the valve lifts at 10 kPa pressure difference (preload) and is
+  fully open at 70 kPa (60 kPa span over the nominal stroke): with the EPC
+  range that puts c_wg,min near 17 % and c_wg,max near 88 % duty and a
+  slope c1 near 1.4 %/%; friction band 0.4 % of travel (no clear
+  hysteresis, fig. 4); mechanical lag 20 ms; 5 N per kPa on the seat
   (a 50 cm^2 diaphragm), sealed above 20 N;
 * exhaust: 2 kPa on the diaphragm at 100 % load on an open valve, 8 kPa
   closed; pulsation 2 kPa; closing flow damping +150 %, opening assist

@@ -148,6 +148,19 @@ def test_transients_cost_tank_vacuum_that_the_pump_restores_and_a_leak_hook() ->
     assert act.tank_kpa == pytest.approx(expect, abs=0.3)
 
 
+def test_fault_hooks_stuck_epc_and_jammed_valve() -> None:
+    act = VacuumActuator(VacuumParams(), theta0=20.0)
+    act.epc_stuck = 100.0  # the EPC vents whatever it is told
+    act.command(0.0, 0.0)
+    act.advance_to(0.5)
+    assert act.applied_duty_pct == 100.0 and act.position_pct == 100.0
+    act = VacuumActuator(VacuumParams(), theta0=40.0)
+    act.jammed = True
+    act.command(0.0, 100.0)
+    act.advance_to(0.5)
+    assert act.position_pct == pytest.approx(40.0) and act.actuator_kpa > 99.0  # pressure moves, valve not
+
+
 def test_rests_in_equilibrium_at_theta0_under_the_first_operating_point() -> None:
     eng = Engine(speed_rpm=FIG17_POINT[0], throttle_pct=FIG17_POINT[1])
     act = VacuumActuator(VacuumParams(), theta0=40.0)
