@@ -4,7 +4,7 @@
 ``open_bus(None)`` honours python-can's own configuration (``CAN_INTERFACE``
 / ``CAN_CHANNEL`` / ``CAN_CONFIG`` environment variables, ``~/.canrc``).
 Extra bus arguments follow the channel after commas:
-``udp_multicast:239.74.71.1,port=43171`` or ``pcan:PCAN_USBBUS1,bitrate=500000``.
+``udp_multicast:239.74.71.1,port=43114`` or ``pcan:PCAN_USBBUS1,bitrate=500000``.
 
 ``udp_multicast`` sends UDP datagrams to whichever interface routes its
 group, normally the LAN.  Every udp_multicast bus this module opens is
@@ -33,7 +33,7 @@ import can.util
 from dbc.errors import BusSetupError
 
 TEST_GROUP = "239.74.71.1"  # the tests' multicast group (also in .ci/run)
-DEFAULT_PORT = 43171
+DEFAULT_PORT = 43113  # python-can's own default: can.logger, can.viewer, cantools monitor join without options
 ADMIN_SCOPE = ipaddress.ip_network("239.0.0.0/8")
 RCVBUF_BYTES = 4 << 20  # ~5000 queued datagrams instead of the default ~256
 

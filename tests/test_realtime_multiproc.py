@@ -239,8 +239,11 @@ def test_monitor_record_and_status_on_running_nodes(nodes: Procs, bus_spec: str,
     finally:
         bus.shutdown()
     logs = [tmp_path / f"short{suffix}" for suffix in (".log", ".asc", ".blf")]
+    profile = tmp_path / "profile.csv"
+    profile.write_text("# time_s, demand_pct, rpm\n0.0, 60, 2400\n0.3, 40\n")
     listeners = [("monitor", "--duration", "1.0"), ("status", "--duration", "0.6")]
     listeners += [("record", str(log), "--duration", "1.0") for log in logs]
+    listeners += [("demand", "--profile", str(profile), "--hold", "0.7")]
     run = {
         f"{cmd}{i}": nodes.start(f"{cmd}{i}", cmd, *rest, "--bus", bus_spec) for i, (cmd, *rest) in enumerate(listeners)
     }
@@ -255,5 +258,7 @@ def test_monitor_record_and_status_on_running_nodes(nodes: Procs, bus_spec: str,
     assert "Status_FeedbackE2E               VALID (2)" in table
     status = nodes.output("status1")
     assert re.search(r"ecu: lateness p50 [\d.]+ ms", status) and re.search(r"emulator: lateness p50", status), status
+    # the profile was played to its last step, with the ECU in position control
+    assert re.search(r"last ECU_Status: mode 3, .*\(demand 40 %\)", nodes.output("demand5")), nodes.output("demand5")
     for log in logs:  # ~1 s of the 1 kHz feedback in each format, read back by python-can
         assert 500 < len(_frames_by_name(log)["WG_Feedback"]) < 1500, log
