@@ -11,11 +11,12 @@ reactions is the safety concept:
   over-temperature, a valve that does not follow: jammed or no torque)
   de-energise — driving it would not help and can damage it, and the
   exhaust force pushes a released valve open;
-* vacuum actuator: de-energising the EPC vents the diaphragm and the spring
-  **closes** the valve, the overboost case; so every reaction is "full
-  vacuum" (duty towards open) plus a boost-limit request, and a loss of
-  vacuum (the valve will not open although full vacuum is commanded) can
-  only be answered by the engine: boost-limit request;
+* vacuum actuator: the EPC's duty is its solenoid's on-time, 100 % vents
+  the diaphragm (the spring closes the valve) and 0 % applies full vacuum
+  (open), so "drive open" and "de-energise" are the same command (0 %).
+  What the ECU cannot fix is a loss of vacuum itself (leak, pump): the
+  spring then **closes** the valve whatever the EPC does, the overboost
+  case, and only the engine can answer it: boost-limit request;
 * every safe state raises Status_BoostLimitRequest.
 """
 

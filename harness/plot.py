@@ -32,7 +32,9 @@ def plot_run(trace: Trace, path: Path | str, title: str = "", t0: float = 0.0) -
     ax1.grid(True, alpha=0.3)
     ax1.legend(loc="best", fontsize=8)
     if title:
-        ax1.set_title(title)
+        import textwrap
+
+        ax1.set_title("\n".join(textwrap.wrap(title, 80)), fontsize=10)
     ax2.plot(t_pwm - t0, pwm, color="tab:purple", lw=0.8, label="PWM duty")
     ax2.axhline(50.0, color="grey", lw=0.6, ls=":")
     ax2.set_ylabel("control signal [%]")
