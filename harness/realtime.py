@@ -7,7 +7,11 @@ microsecond timeout, so :func:`new_realtime_loop` is a selector loop on
 ``SelectSelector`` (p50 0.15 ms, p99 0.44 ms), and the process's timer slack
 is cut from the default 50 us to 1 us (``prctl(PR_SET_TIMERSLACK)``).
 :class:`RealtimeClock` can also wake ``spin_s`` early and busy-wait the
-rest: with 100 us the p99 drops to ~0.2 ms for ~3 % more CPU at 1 kHz.
+rest: on an idle machine 100 us brings the p99 to ~0.2 ms for ~3 % more CPU,
+but on a busy one the scheduler then treats the node as CPU-bound (p99 3-4
+ms) and under SCHED_FIFO it was far worse, so the default is 0.  What does
+bound the wake-up latency on a busy machine is SCHED_FIFO
+(:func:`set_fifo_priority`: p99 0.25 ms with both cores loaded).
 
 Nodes use it unchanged (``Node.run()`` / ``run_lockstep``), on absolute
 deadlines: a late tick only delays the tick, the emulator integrates over
