@@ -265,3 +265,28 @@ def test_ecu_calibration_is_the_units_eol_sheet() -> None:
     cal = ecu_calibration(5)
     assert (cal.v_closed, cal.v_open) == draw_unit(5).stop_voltages()
     assert cal.source == "eol"
+
+
+def test_realtime_commands_refuse_a_lan_route_in_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from harness.cli import main
+
+    spawned: list[object] = []
+
+    async def no_spawn(*args: object, **kwargs: object) -> None:
+        spawned.append(args)
+        raise AssertionError("a child was started")
+
+    monkeypatch.setattr(asyncio, "create_subprocess_exec", no_spawn)
+    monkeypatch.setattr(buses, "multicast_route_dev", lambda group: "eth0")
+    for argv in (
+        ["perf", "--realtime", "--seconds", "1"],
+        ["ecu", "--bus", "udp_multicast"],
+        ["record", "never.log", "--bus", "udp_multicast"],
+        ["monitor", "--bus", "udp_multicast", "--once"],
+    ):
+        assert main(argv) == 1
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "routes via dev eth0, not lo: refusing" in err, err
+    assert spawned == []
