@@ -152,6 +152,21 @@ def _identify(args: argparse.Namespace) -> int:
 import harness.cli_realtime  # noqa: E402, F401  (registers the real-time subcommands)
 
 
+def _faults_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seed", type=int, default=1, help="actuator unit (default 1)")
+
+
+@command("faults", "run the fault matrix in simulated time: detection, DTC, safe state, bounds", _faults_args)
+def _faults(args: argparse.Namespace) -> int:
+    from harness.faultmatrix import CASES, print_matrix, run_case
+
+    results = [run_case(case, seed=args.seed) for case in CASES]
+    print_matrix(results)
+    failed = sum(not r.passed for r in results)
+    print(f"{len(results) - failed} of {len(results)} cases within their bounds")
+    return 0 if failed == 0 else 3
+
+
 def _fuzz_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=int, default=1_000_000, help="fuzz frames per check (default 10^6)")
     p.add_argument("--seed", type=int, default=0)

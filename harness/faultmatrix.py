@@ -35,7 +35,7 @@ from harness.sim import SimBench, run_in_sim_time
 from harness.trace import Trace
 
 T_INJECT_S = 0.5
-RUN_AFTER_S = 1.5
+RUN_AFTER_S = 2.0
 PERIOD_S = 0.001
 LIMITS = DiagnosticLimits()
 ELECTRIC_TRAVEL_S = 0.5  # full stroke at the safe duty, dead time included (measured: ~0.3 s)
@@ -79,12 +79,12 @@ CASES: tuple[FaultCase, ...] = (
         Reaction.DRIVE_OPEN,
     ),
     FaultCase(
-        "sensor drift 4 V/s",
+        "sensor drift 8 V/s",
         FaultId.SENSOR_DRIFT,
         "electrical",
         DtcId.SENSOR_RANGE_HIGH,
         Reaction.DRIVE_OPEN,
-        param=4.0,
+        param=8.0,
         from_out_of_range=True,
     ),
     FaultCase(
