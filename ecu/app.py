@@ -10,15 +10,27 @@ Modes (ECU_Status.Status_Mode):
 * POSITION_CONTROL: closed-loop position control on the demanded position.
 * OPEN_LOOP: the demanded duty is applied as is (identification runs, eq. 2).
 * SAFE_STATE: feedback lost; the valve is driven open (open limits boost).
+* AUTOFIND: the end stops are being learned (:mod:`ecu.autofind`, eq. 14),
+  at start-up (``EcuConfig.autofind_at_start``) or on Demand_Request
+  AUTOFIND; the position controller is off meanwhile, the demand waits.  A
+  found pair of stops becomes the calibration (source "autofind"); a failed
+  find keeps the previous one and sets ``learn_failed``.
+
+The measured position passes the pulsation filter of eq. (13)
+(:mod:`ecu.pulsation`), retuned from ENG_Status; the controller is told its
+lag.  Both features belong to the electric wastegate (:data:`FEATURES`).
 """
 
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 from dbc.errors import ConfigError
+from ecu.autofind import AutoFind, AutoFindParams, LearnState
+from ecu.pulsation import PulsationFilter, PulsationParams
 from ecu.registry import DEFAULT_CONTROLLER, make_controller
 
 
@@ -31,6 +43,15 @@ class Mode(enum.IntEnum):
     POSITION_CONTROL = 3
     SAFE_STATE = 4
     OPEN_LOOP = 5
+
+
+class Request(enum.IntEnum):
+    """Demand_Request values of WG_Demand."""
+
+    NONE = 0
+    AUTOFIND = 1
+    CLEAR_DTC = 2
+    RESET_STATS = 3
 
 
 class DemandMode(enum.IntEnum):
@@ -62,6 +83,9 @@ class Calibration:
 # 50 %; the vacuum EPC applies full vacuum (opens) at 0 %
 SAFE_OPEN_DUTY_PCT = {"electric": 65.0, "vacuum": 0.0}
 
+# the complementary features of the paper's electric wastegate (section 5)
+FEATURES = {"electric": frozenset({"autofind", "pulsation"})}
+
 
 @dataclass(frozen=True)
 class EcuConfig:
@@ -73,6 +97,9 @@ class EcuConfig:
     calibration: Calibration = Calibration()
     feedback_timeout_s: float = 0.02  # 20 feedback periods
     safe_open_duty_pct: float | None = None  # drive towards open without feedback; None: SAFE_OPEN_DUTY_PCT
+    autofind: AutoFindParams = field(default_factory=AutoFindParams)
+    autofind_at_start: bool = False  # learn the stops before anything else (nothing stored yet)
+    pulsation: PulsationParams | None = field(default_factory=PulsationParams)  # None: no filter
 
 
 class EcuApp:
@@ -102,6 +129,23 @@ class EcuApp:
         self.duty_pct = 50.0
         self.energised = False
         self.position_pct = 0.0
+        self.learn_failed = False  # set by end-stop learning
+        features = FEATURES.get(cfg.actuator, frozenset())
+        self._can_autofind = "autofind" in features
+        self.autofind: AutoFind | None = None
+        self._autofind_pending = cfg.autofind_at_start and self._can_autofind
+        self.learn_state = {"eol": LearnState.CALIBRATED, "autofind": LearnState.DONE}.get(
+            cfg.calibration.source, LearnState.NOT_RUN
+        )
+        self.learn_duration_s = 0.0
+        self.learn_reason = ""
+        use_filter = cfg.pulsation is not None and "pulsation" in features
+        self.pulsation = PulsationFilter(cfg.pulsation) if use_filter else None
+        # a controller that can compensate the filter's lag says so with this method
+        self._set_lag: Callable[[float], None] | None = getattr(self.controller, "set_measurement_lag", None)
+        self.voltage_f: float | None = None  # pulsation-filtered sensor voltage
+        self._engine_new = False  # an ENG_Status since the last retune
+        self._engine_fresh: bool | None = None  # None: not tuned yet
 
     # --- inputs ---------------------------------------------------------
     def on_feedback(self, t: float, voltage_v: float) -> None:
@@ -113,11 +157,14 @@ class EcuApp:
         self.demand_pct = position_pct
         self.request = request
         self.demand_duty_pct = duty_pct
+        if request == Request.AUTOFIND and self._can_autofind and self.autofind is None:
+            self._autofind_pending = True
 
     def on_engine(self, t: float, speed_rpm: float, load_pct: float) -> None:
         self.engine_rpm = speed_rpm
         self.engine_load_pct = load_pct
         self.t_engine = t
+        self._engine_new = True
 
     # --- one sample -----------------------------------------------------------
     def step(self, t: float) -> tuple[bool, float]:
@@ -125,10 +172,15 @@ class EcuApp:
         fresh = self.t_feedback is not None and t - self.t_feedback <= self.cfg.feedback_timeout_s
         if self.voltage_v is None:
             return self._output(Mode.INIT, False, 50.0)
+        self._filter(t, self.voltage_v)
+        if self.autofind is not None and not fresh:
+            self._end_autofind(t, "feedback lost during the find")
         if not fresh:
             return self._output(Mode.SAFE_STATE, True, self.safe_open_duty_pct)
-        measured = self.calibration.position(self.voltage_v)
+        measured = self.calibration.position(self.voltage_f if self.voltage_f is not None else self.voltage_v)
         self.position_pct = measured
+        if self._autofind_pending or self.autofind is not None:
+            return self._autofind_step(t)
         ctl = self.controller
         if self.demand_mode is DemandMode.POSITION:
             if self.mode is not Mode.POSITION_CONTROL:
@@ -140,6 +192,59 @@ class EcuApp:
             ctl.hold_open_loop(self.demand_duty_pct, measured)
             return self._output(Mode.OPEN_LOOP, True, self.demand_duty_pct)
         return self._output(Mode.STANDBY, False, 50.0)
+
+    def _filter(self, t: float, voltage_v: float) -> None:
+        """Eq. (13): the pulsation filter on the sensor voltage, retuned from the engine speed."""
+        filt = self.pulsation
+        if filt is None:
+            self.voltage_f = voltage_v
+            return
+        # retune on a new engine speed, or when it goes stale (cheap at 1 kHz: no design here)
+        fresh = self.t_engine is not None and t - self.t_engine <= filt.p.stale_s
+        if self._engine_new or fresh != self._engine_fresh:
+            filt.tune_from_engine(self.engine_rpm if fresh else None, 0.0 if fresh else None)
+            self._engine_new, self._engine_fresh = False, fresh
+            if self._set_lag is not None:
+                self._set_lag(filt.tau_s)
+        self.voltage_f = filt.step(voltage_v)
+
+    def _autofind_step(self, t: float) -> tuple[bool, float]:
+        """One sample of the end-stop find; the calibration changes when it is done."""
+        if self.autofind is None:
+            self.autofind = AutoFind(t, self.cfg.autofind)
+            self._autofind_pending = False
+            self.learn_failed = False
+        af = self.autofind
+        duty = af.step(t, self.voltage_f if self.voltage_f is not None else 0.0)
+        self.learn_state = af.state
+        if af.finished:
+            self._end_autofind(t, af.reason)
+            return self._output(Mode.AUTOFIND, False, 50.0)
+        return self._output(Mode.AUTOFIND, True, duty)
+
+    def _end_autofind(self, t: float, reason: str) -> None:
+        af = self.autofind
+        if af is None:
+            return
+        af.abort(t, reason)
+        self.autofind = None
+        self.learn_duration_s = af.duration_s
+        self.learn_state = af.state
+        if af.state is LearnState.DONE and af.v_closed is not None and af.v_open is not None:
+            self.calibration = Calibration(af.v_closed, af.v_open, source="autofind")
+        else:
+            self.learn_failed = True  # a diagnostic, not a hang: the previous calibration stays
+            self.learn_reason = af.reason
+
+    @property
+    def autofind_pending(self) -> bool:
+        """An end-stop find is asked for and starts with the next fresh feedback."""
+        return self._autofind_pending
+
+    @property
+    def pulsation_active(self) -> bool:
+        """Whether the eq. (13) low-pass is in the measurement path."""
+        return self.pulsation is not None and self.pulsation.active
 
     def _output(self, mode: Mode, energised: bool, duty: float) -> tuple[bool, float]:
         self.mode = mode

@@ -109,8 +109,10 @@ class AutoFindParams:
             raise ConfigError("auto-find: the creep must be clearly faster than the derivative threshold")
         if not 0.0 < self.drive_confirm_pct <= self.drive_max_creep_pct <= self.drive_max_pct <= 50.0:
             raise ConfigError("auto-find: need 0 < drive_confirm_pct <= drive_max_creep_pct <= drive_max_pct <= 50")
-        if self.K_motor <= 0.0 or self.kp_pos <= 0.0 or self.ki_pos < 0.0 or self.lead_max_pct <= 0.0:
-            raise ConfigError("auto-find: need K_motor > 0, kp_pos > 0, ki_pos >= 0 and lead_max_pct > 0")
+        if self.K_motor <= 0.0 or self.kp_pos <= 0.0 or self.ki_pos < 0.0:
+            raise ConfigError("auto-find: need K_motor > 0, kp_pos > 0 and ki_pos >= 0")
+        if self.lead_max_pct <= 0.0:
+            raise ConfigError("auto-find: need lead_max_pct > 0")
         if self.Ts <= 0.0 or self.deriv_window_s < self.Ts or self.sweep_timeout_s <= self.arm_s:
             raise ConfigError("auto-find: need Ts > 0, deriv_window_s >= Ts, sweep_timeout_s > arm_s")
         if not 0.0 < self.v_closed_nominal < self.v_open_nominal:
@@ -189,8 +191,6 @@ class AutoFind:
         p = self.p
         x = (p.v_open_nominal - voltage_v) / self._v_per_pct  # nominal position %
         self.position_pct = x
-        if self._ref is None:
-            self._ref = x
         hist = self._hist
         hist.append(voltage_v)
         # speed from the voltage difference over the window; g decreases: closing lowers the voltage
@@ -241,11 +241,12 @@ class AutoFind:
         ``lead_max_pct`` ahead, which bounds the push on the stop.
         """
         p = self.p
-        self._ref += direction * v_target * p.Ts
-        lead = (self._ref - x) * direction
+        ref = (x if self._ref is None else self._ref) + direction * v_target * p.Ts
+        lead = (ref - x) * direction
         if lead > p.lead_max_pct:
-            self._ref = x + direction * p.lead_max_pct
+            ref = x + direction * p.lead_max_pct
             lead = p.lead_max_pct
+        self._ref = ref
         ff = v_target / p.K_motor + p.friction_pct
         drive_max = p.drive_max_creep_pct if self._creep else p.drive_max_pct
         drive = ff + p.kp_pos * lead + self._xi

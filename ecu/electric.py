@@ -235,6 +235,7 @@ class ElectricController:
             lim = tp.hold_limit_pct
             hold = min(max(u, -lim), lim)
             self.hold_pct = 50.0 + hold
+            self.landing = 0  # on the seat soft-landing no longer limits: tightening goes beyond
             # one-sided: it learns the force that lifts the valve off its seat, but a valve pressed
             # on the seat must not unwind it; beyond a dead band, or it would ratchet up on noise
             if e_lag > tp.lift_band_pct:

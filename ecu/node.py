@@ -74,7 +74,7 @@ class EcuNode(Node):
                 "Status_DtcConfirmed": 0,
                 "Status_BoostLimitRequest": 0,
                 "Status_StopsLearned": 1 if app.calibration.source != "nominal" else 0,
-                "Status_PulsationFilter": 0,
+                "Status_PulsationFilter": 1 if app.pulsation_active else 0,
                 "Status_FeedbackE2E": E2E_STATE[e2e],
             },
             now,
@@ -87,10 +87,10 @@ class EcuNode(Node):
         port.send(
             "ECU_Learn",
             {
-                "Learn_State": 5 if cal.source == "eol" else (3 if cal.source == "autofind" else 0),
+                "Learn_State": int(app.learn_state),
                 "Learn_StopVoltageClosed": cal.v_closed,
                 "Learn_StopVoltageOpen": cal.v_open,
-                "Learn_Duration": 0.0,
+                "Learn_Duration": min(app.autofind.duration_s if app.autofind else app.learn_duration_s, 65.535),
             },
             now,
         )

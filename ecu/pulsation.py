@@ -59,10 +59,10 @@ class PulsationParams:
 
     n_v: int = 2  # exhaust-valve openings per revolution: inline four
     dN_margin: float = 1500.0  # rpm
-    f_min_hz: float = 20.0
+    f_min_hz: float = 30.0
     f_max_hz: float = 200.0
     f_step_hz: float = 1.0  # table grid of the precomputed designs
-    f_fallback_hz: float = 20.0  # engine speed missing or stale
+    f_fallback_hz: float = 30.0  # engine speed missing or stale
     stale_s: float = 0.1  # ten ENG_Status periods
     running_rpm: float = 300.0  # below this the engine is stopped: no pulsation
     kind: str = "ellip"  # "ellip" (Cauer) or "butter"

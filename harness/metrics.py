@@ -102,3 +102,24 @@ def model_fit(y: Array, y_hat: Array) -> float:
     if denom == 0.0:
         raise ConfigError("model fit is undefined for a constant measurement")
     return 100.0 * (1.0 - float(np.linalg.norm(y - y_hat)) / denom)
+
+
+def ripple_rms(t: Array, y: Array, f_hz: float, fs_hz: float = 1000.0, half_width_hz: float = 4.0) -> float:
+    """RMS of the component of ``y(t)`` at ``f_hz``, from a Welch spectrum (for the PWM ripple of eq. 13).
+
+    ``y`` is resampled onto a uniform ``fs_hz`` grid (WG_Command comes every
+    1 ms, so this is a copy in simulated time), its mean removed, and
+    ``scipy.signal.welch`` with 0.5 s Hann segments (2 Hz bins), 50 %
+    overlap, gives the power spectral density; its integral over
+    ``f_hz`` +- ``half_width_hz`` is the ripple power, the square root its RMS.
+    """
+    from scipy import signal
+
+    if t.size < 2 or t[-1] - t[0] < 0.5:
+        raise ConfigError("ripple: need at least 0.5 s of samples")
+    grid = np.arange(t[0], t[-1], 1.0 / fs_hz)
+    u = np.interp(grid, t, y)
+    nperseg = min(round(0.5 * fs_hz), u.size)
+    f, pxx = signal.welch(u - u.mean(), fs=fs_hz, window="hann", nperseg=nperseg, noverlap=nperseg // 2)
+    band = (f >= f_hz - half_width_hz) & (f <= f_hz + half_width_hz)
+    return math.sqrt(float(np.trapezoid(pxx[band], f[band])))

@@ -1,7 +1,10 @@
 """Named scenarios: the paper's experiments as runnable, checkable bench runs.
 
-A scenario is data: actuator and controller, engine operating point, a list
-of demand steps, a duration and the spec each step must meet.
+A scenario is data: actuator and controller, engine operating point (and
+its changes), a list of demand steps, a duration and the spec each step
+must meet, plus overrides of the ECU's configuration and of the bench's
+set-up (e.g. ``calibration="autofind"``: the steps start once the ECU has
+learned the stops).
 :func:`run_scenario` plays it on the simulated-time bench and returns the
 trace and the per-step metrics, judged on the emulator's ground truth
 (HIL_Truth.Truth_Position), not on what the ECU believes.
@@ -9,18 +12,22 @@ trace and the per-step metrics, judged on the emulator's ground truth
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from dbc.errors import ConfigError
 from ecu.app import EcuConfig
+from ecu.electric import ElectricControllerParams
 from ecu.lambda_pi import LambdaPIParams
+from ecu.softlanding import TighteningParams
 from harness.metrics import StepMetrics, StepSpec, step_metrics
 from harness.sim import SimBench, run_in_sim_time
 from harness.trace import Trace
 
 FIG14_SPEC = StepSpec(overshoot_pct=5.0, settling_s=0.3, steady_state_error_pct=0.5)
+AUTOFIND_TIMEOUT_S = 10.0  # a start-up find that has not ended by then is a bench error
 
 
 @dataclass(frozen=True)
@@ -29,6 +36,16 @@ class Step:
 
     t_s: float
     demand_pct: float
+
+
+@dataclass(frozen=True)
+class EngineStep:
+    """At ``t_s`` the engine goes to ``speed_rpm`` and ``throttle_pct`` (``ramp_rpm_s`` 0: a step)."""
+
+    t_s: float
+    speed_rpm: float
+    throttle_pct: float
+    ramp_rpm_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -46,6 +63,9 @@ class Scenario:
     throttle_pct: float = 25.0
     spec: StepSpec | None = FIG14_SPEC
     paper_figure: str = ""
+    engine_steps: tuple[EngineStep, ...] = ()  # changes of the operating point, times as the steps'
+    ecu: Mapping[str, Any] = field(default_factory=dict)  # EcuConfig fields, e.g. {"pulsation": None}
+    bench: Mapping[str, Any] = field(default_factory=dict)  # SimBench arguments, e.g. {"calibration": "autofind"}
 
     def __post_init__(self) -> None:
         if not self.steps or self.steps[0].t_s != 0.0:
@@ -73,6 +93,7 @@ class ScenarioResult:
     seed: int | None
     trace: Trace
     steps: list[StepResult] = field(default_factory=list)
+    t0: float = 0.0  # bench time of the scenario's t = 0 (later than 0 after a start-up auto-find)
 
     @property
     def passed(self) -> bool:
@@ -185,20 +206,83 @@ for _what, _fig, _steps, _dur, _rpm, _thr in (
         )
     )
 
+# electric wastegate features: auto-find (fig. 11), soft-landing and
+# tightening (fig. 13), the eq. (13) pulsation filter on and off.  fig14,
+# fig15 and fig16 above run with all features on: they are the ECU's defaults.
+register(
+    Scenario(
+        "fig11",
+        "electric wastegate, auto-find of the end stops at start-up (engine idling), then 50 % and a step to 20 %",
+        (Step(0.0, 50.0), Step(1.0, 20.0)),
+        2.0,
+        engine_rpm=800.0,
+        throttle_pct=5.0,
+        paper_figure="11",
+        bench={"calibration": "autofind", "start_pct": 0.0},  # de-energised, the spring holds it open
+    )
+)
+NO_TIGHTENING = TighteningParams(tighten_pct=0.0)  # the closed-demand sequence, no extra PWM on the seat
+for _name, _what, _params in (
+    ("fig13", "soft-landing and tightening", ElectricControllerParams()),
+    ("fig13-nosl", "tightening, no soft-landing", ElectricControllerParams(soft_landing=None)),
+    ("fig13-notight", "soft-landing, no tightening", ElectricControllerParams(tightening=NO_TIGHTENING)),
+):
+    register(
+        Scenario(
+            _name,
+            f"electric wastegate, closed demanded from 20 %: {_what} at 2400 rpm, 25 % throttle",
+            (Step(0.0, 20.0), Step(0.5, 100.0)),
+            2.5,
+            controller_params=_params,
+            spec=None,  # landing and sealing, not a position step: judged in tests/test_features_softlanding.py
+            paper_figure="13",
+        )
+    )
+for _rpm in (2400.0, 3000.0):
+    for _on in (True, False):
+        register(
+            Scenario(
+                f"pulsation{int(_rpm)}{'' if _on else '-off'}",
+                f"electric wastegate, step 80 -> 25 % at {int(_rpm)} rpm, 25 % throttle, pulsation filter "
+                + ("on" if _on else "off"),
+                (Step(0.0, 80.0), Step(0.5, 25.0)),
+                2.5,
+                engine_rpm=_rpm,
+                spec=FIG14_SPEC if _on else None,  # off, the spec is not claimed
+                paper_figure="14",
+                ecu={} if _on else {"pulsation": None},
+            )
+        )
+register(
+    Scenario(
+        "pulsation-ramp",
+        "electric wastegate, holding 50 % while the engine ramps 2400 -> 3000 rpm: the filter retunes",
+        (Step(0.0, 50.0), Step(2.5, 30.0)),
+        3.5,
+        spec=None,
+        engine_steps=(EngineStep(0.5, 3000.0, 25.0, ramp_rpm_s=500.0),),
+    )
+)
+
 
 async def play(bench: SimBench, scenario: Scenario) -> None:
-    """Drive a running bench through the scenario's demand steps."""
+    """Drive a running bench through the scenario's demand steps and engine changes."""
+    events: list[tuple[float, int, Step | EngineStep]] = [(s.t_s, 0, s) for s in scenario.steps]
+    events += [(e.t_s, 1, e) for e in scenario.engine_steps]
     t_prev = 0.0
-    for step in scenario.steps:
-        await bench.run_for(step.t_s - t_prev)
-        bench.demand(step.demand_pct)
-        t_prev = step.t_s
+    for t_s, _, event in sorted(events, key=lambda ev: (ev[0], ev[1])):
+        await bench.run_for(t_s - t_prev)
+        if isinstance(event, Step):
+            bench.demand(event.demand_pct)
+        else:
+            bench.engine(event.speed_rpm, event.throttle_pct, event.ramp_rpm_s)
+        t_prev = t_s
     await bench.run_for(scenario.duration_s - t_prev)
 
 
 def evaluate(scenario: Scenario, trace: Trace, seed: int | None, t0: float = 0.0) -> ScenarioResult:
     """Per-step metrics of a finished run, on the true position."""
-    result = ScenarioResult(scenario, seed, trace)
+    result = ScenarioResult(scenario, seed, trace, t0=t0)
     t, y = trace.signal("Truth_Position")
     steps = scenario.steps
     for i in range(1, len(steps)):
@@ -218,17 +302,22 @@ async def run_scenario_async(
     cfg = EcuConfig(
         controller=scenario.controller,
         controller_params=scenario.controller_params,
+        **scenario.ecu,
     )
+    kwargs: dict[str, Any] = {"start_pct": scenario.steps[0].demand_pct, **scenario.bench, **bench_kwargs}
     async with SimBench(
         actuator=scenario.actuator,
         seed=seed,
         ecu_config=cfg,
         engine_rpm=scenario.engine_rpm,
         throttle_pct=scenario.throttle_pct,
-        start_pct=scenario.steps[0].demand_pct,
         record=record,
-        **bench_kwargs,
+        **kwargs,
     ) as bench:
+        if bench.calibration == "autofind":
+            # the ECU learns the stops at start-up; the demand waits, the steps start after it
+            bench.demand(scenario.steps[0].demand_pct)
+            await bench.until_learned(AUTOFIND_TIMEOUT_S)
         t0 = bench.now
         await play(bench, scenario)
         trace = bench.trace

@@ -32,7 +32,7 @@ import can
 
 from dbc.codec import Codec, default_codec
 from dbc.errors import BenchError, ConfigError
-from ecu.app import Calibration, EcuConfig
+from ecu.app import Calibration, EcuConfig, Request
 from ecu.node import EcuNode
 from emulator.engine import Engine
 from emulator.node import EmulatorNode
@@ -49,9 +49,19 @@ _channels = itertools.count(1)
 # the harness ticks half-way through a 1 ms period, after emulator and ECU
 PHASE_HIL_S = 0.0005
 
+# how the ECU knows the unit's end stops: "eol" the unit's end-of-line sheet
+# (the default: the paper's fig. 14-16 runs start calibrated), "nominal" the
+# drawing's values, "autofind" nothing stored, the ECU learns them at
+# start-up (eq. 14; :meth:`SimBench.until_learned` waits for it)
+CALIBRATIONS = ("eol", "nominal", "autofind")
+
 
 class NodeFailedError(BenchError):
     """A node's task ended with an exception during a run."""
+
+
+class LearnTimeoutError(BenchError, TimeoutError):
+    """The ECU's end-stop find did not end in time."""
 
 
 class SimBench:
@@ -73,14 +83,20 @@ class SimBench:
         keep_frames: bool = True,
         codec: Codec | None = None,
     ) -> None:
-        if calibration not in ("eol", "nominal"):
-            raise ConfigError(f"calibration must be 'eol' or 'nominal', got {calibration!r}")
+        if calibration not in CALIBRATIONS:
+            raise ConfigError(f"calibration must be one of {', '.join(CALIBRATIONS)}, got {calibration!r}")
         self.codec = codec or default_codec()
         self.unit: Unit = draw_unit(seed)
         self.seed = seed
         self.actuator = actuator
         cal = Calibration(*self.unit.stop_voltages(), source="eol") if calibration == "eol" else Calibration()
-        self.ecu_config = replace(ecu_config or EcuConfig(), calibration=cal, actuator=actuator)
+        self.calibration = calibration
+        self.ecu_config = replace(
+            ecu_config or EcuConfig(),
+            calibration=cal,
+            actuator=actuator,
+            autofind_at_start=calibration == "autofind",
+        )
         self.interface = interface
         self.fault_injection = fault_injection
         self._engine0 = (engine_rpm, throttle_pct)
@@ -178,6 +194,23 @@ class SimBench:
     def standby(self) -> None:
         """Position control off."""
         self.hil.set_standby()
+
+    def request_autofind(self) -> None:
+        """Ask the ECU to learn the end stops again (Demand_Request AUTOFIND in the next WG_Demand)."""
+        self.hil.send_request(Request.AUTOFIND)
+
+    async def until_learned(self, timeout_s: float = 10.0) -> float:
+        """Wait until no end-stop find is pending or running; returns the bench time it ended.
+
+        Raises :class:`TimeoutError` (a :class:`~dbc.errors.BenchError`) after ``timeout_s``.
+        """
+        app = self.ecu.app
+        t_end = self.now + timeout_s
+        while app.autofind is not None or app.autofind_pending:
+            if self.now >= t_end:
+                raise LearnTimeoutError(f"end-stop find still running after {timeout_s:g} s")
+            await self.run_for(0.01)
+        return self.now
 
     def engine(self, speed_rpm: float, throttle_pct: float, ramp_rpm_s: float = 0.0) -> None:
         """Engine operating point (sent in the next HIL_EngineCmd)."""
