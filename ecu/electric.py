@@ -15,18 +15,30 @@ setting their parameters to ``None``; and the pulsation filter's lag
 (:mod:`ecu.pulsation`): the caller hands in the filtered position and the
 filter's group delay ``tau`` (:meth:`ElectricController.set_measurement_lag`).
 
-Below its cut-off the low-pass acts as a delay of ``tau`` (5-11 ms), so the
+Below its cut-off the low-pass acts as a delay of ``tau`` (2.8-4.7 ms), so the
 filtered position is z_f[k] ~ x2[k - d], d = round(tau / Ts).  The observer
 is run in that lagged time: its model input is the command of ``delay_steps
 + d`` samples ago, which keeps it consistent with what it measures, and its
 estimate is x[k - d].  The control law acts on x[k], predicted from it over
 the d samples with the model and the commands already sent, a Smith
-predictor over the filter's lag.  Two simpler ways fail here: feeding the
-lagged position as if it were current (15-19 % overshoot on fig. 14), and
+predictor over the filter's lag.  Two simpler ways fall short: feeding the
+lagged position as if it were current (fig. 14 on five units: 1.6-4.7 %
+overshoot against 0.0 % with the prediction; 15-19 % behind a 25 Hz
+Butterworth), and
 correcting it to z_f + tau * x1 before the update, which with this
 observer's high speed gain (k1 ~ 216 1/s) makes its error dynamics unstable
 for tau above ~3 ms.  Whatever limits the output, the observer predicts
 with the PWM actually commanded.
+
+Two more departures from the plain design, both because the observer's
+model knows neither exhaust force nor return spring, which it then carries
+as a bias of its speed estimate: the integral and the friction feed-forward
+act on the error of the lagged estimate (the prediction to now adds bias
+times lag, an offset the integral would keep), and the model's input
+includes the load the integral holds (``load_in_model``).  And where static
+friction and those forces hold the valve short of the demand for
+``stall_time_s``, the integral works within ``stall_band_pct`` rather than
+``integral_band_pct`` (the proportional part alone cannot move it).
 """
 
 from __future__ import annotations

@@ -9,24 +9,30 @@ frequency, with the cut-off of eq. (13):
 ``n_v`` exhaust-valve openings per engine revolution (2 for an inline four),
 ``N_e`` the engine speed from ENG_Status, ``dN_margin`` a margin in rpm.
 
-Filter design (scipy.signal): a 2nd-order Butterworth, one biquad.  The
-requirement is attenuation at the pulsation frequency f_p = n_v N_e / 60,
-the cost is phase lag inside the position loop (crossover ~5-10 Hz).  For
-a fixed attenuation the 2nd order needs the lower cut-off, the 4th order
-more sections; their low-frequency group delay comes out about the same
-(sqrt(2)/w_c against 2.61/w_c at a cut-off 1.6 times higher), but the 2nd
-order's phase stays close to a pure delay across the loop bandwidth, which
-is what the compensation below assumes, and it costs a third of the
-multiplications.  With ``dN_margin`` = 1650 rpm the pulsation lies 2.2x
-above the cut-off at 3000 rpm (-14 dB; 3.2x, -20 dB at 2400 rpm).
+Filter design (scipy.signal): a 2nd-order elliptic (Cauer) low-pass, one
+biquad, 1 dB pass-band ripple, 20 dB stop band, scaled to unity gain at DC
+(an even-order elliptic sits rp below it, and a position must not be
+scaled).  The requirement is attenuation at the pulsation frequency
+f_p = n_v N_e / 60; the cost is phase lag inside the position loop
+(crossover ~5 Hz).  The elliptic's transmission zero just above its pass
+band buys the attenuation with a cut-off closer to f_p, so with less lag
+than a Butterworth: with ``dN_margin`` = 1500 rpm, at 2400 rpm (30 Hz)
+-27 dB with 4.7 ms against the Butterworth's -17 dB with 7.5 ms, at 3000
+rpm (50 Hz) -16 dB with 2.8 ms against -13 dB with 4.5 ms; a 4th order
+would cost two biquads and more lag for the same attenuation.  Below its
+cut-off the filter's phase is that of a pure delay to within a few percent
+across the loop bandwidth (4.73 ms at DC, 4.80 ms at 5 Hz for 30 Hz).
 
-Phase lag in the observer: below the cut-off a Butterworth acts as a delay
-``tau`` (its group delay at DC, 5-9 ms here), so the filtered position is
-z_f(t) ~ x2(t - tau) ~ x2(t) - tau * x1(t).  The controller adds ``tau``
-times its predicted speed to z_f before the Kalman update
-(:meth:`ecu.electric.ElectricController.step`), which makes the innovation
-that of the measurement model H = [-tau, 1]: the lag is handled where it
-arises, and the LQR design is unchanged.
+Phase lag in the observer: the filtered position is z_f[k] ~ x2[k - d],
+d = round(tau / Ts), with ``tau`` the DC group delay of the design in use
+(:attr:`PulsationFilter.tau_s`).  The controller runs its observer in that
+lagged time and predicts the state over the d samples with the commands
+already sent (a Smith predictor, :mod:`ecu.electric`); the LQR design is
+unchanged.  ``f_min_hz`` = 30 Hz bounds that lag to 4.7 ms: at 20 Hz (7 ms)
+small steps overshot by 15-25 %, the filter being no longer close enough to
+a delay there.  Where eq. (13) asks for less (below 2400 rpm) the exhaust
+pulsation is weaker (lower load) and still attenuated: -9 dB at 1500 rpm,
+-14 dB at 1800 rpm, little at idle.
 
 Retuning as the engine speed changes: the coefficients are designed once,
 on a grid of ``f_step_hz`` between ``f_min_hz`` and ``f_max_hz``, with
@@ -36,9 +42,10 @@ retune the filter state is re-seated with ``sosfilt_zi`` scaled to the
 last output, which is bumpless for a signal at rest.
 
 Fallback: no engine-speed frame for ``stale_s`` (or none yet) - the engine
-may run at any speed, so the filter stays in with the cut-off of the
-lowest pulsation, ``f_fallback_hz`` (below idle's 27 Hz), trading lag for
-safety against the pulsation.  A stopped engine has no pulsation: bypass.
+may run at any speed, so the filter stays in, at its lowest cut-off
+``f_fallback_hz``, which attenuates the pulsation of any speed from about
+1500 rpm up (9 dB and more) at the largest lag the loop tolerates.  A stopped engine has no
+pulsation: bypass.  ENGINE_SPEED_LOST is the diagnostics' business.
 """
 
 from __future__ import annotations

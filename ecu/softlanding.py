@@ -15,35 +15,46 @@ one that moved out.  The valve is therefore driven onto the seat in phases:
 
 * ``APPROACH``: full closing drive (``approach_drive_pct`` from idle), the
   fastest close a boost build-up can get; the integrator is frozen.
-* ``LANDING``: soft-landing (below) takes over near the stop.
-* ``SEATED``: on the closed position; the position loop holds the learned
-  stop, its integrator finding the force that holds the valve there
-  against exhaust and return spring, with the holding value bounded to
-  idle +- ``hold_limit_pct`` (if the learned stop lies a little behind the
-  seat, the error the seat will not let the loop remove must not wind the
-  integrator up without limit), and **tightening** adds ``tighten_pct``
-  (the paper's 5 %) of closing PWM beyond that holding value, so that the
-  valve presses on its seat and seals.  Pressed on the seat the valve does
-  not move, so the integrator does not undo the tightening.  The output is
-  no longer limited by soft-landing: in fig. 13 the PWM steps from the 40 %
-  limit to 35 % when tightening starts.
+* ``LANDING``: from where soft-landing (below) first acts until the seat:
+  the position loop aims at the learned stop.  It stays LANDING if the
+  valve sticks short of the seat (soft-landing lets go of a valve that is
+  not moving, for the loop to push it free): there is no second approach.
+  Meanwhile the controller learns the opening force the valve is driven
+  against: moving slowly, the closing drive balances it plus the Coulomb
+  friction plus what keeps the speed.
+* ``SEATED``: the estimate within ``seat_band_pct`` of the learned stop for
+  ``seat_samples`` in a row, latched while closed is demanded.  The
+  integral is set to hold the learnt opening force (at rest the valve would
+  accept anything within static friction, so the loop itself cannot tell);
+  the holding value is the loop on the learned stop, with no speed term (the
+  observer's model knows no seat), bounded to idle +- ``hold_limit_pct``;
+  its integral only grows, and only when the valve lifts off by more than
+  ``lift_band_pct`` (pressed on the seat it does not move, so nothing
+  undoes the tightening, and noise cannot ratchet it).  **Tightening** adds
+  ``tighten_pct`` (the paper's 5 %) of closing PWM beyond that holding
+  value, so that the valve presses on its seat and seals.  Soft-landing no
+  longer limits: in fig. 13 the PWM steps from the 40 % limit to 35 % when
+  tightening starts.
 
 **Soft-landing** protects the gear train from crashing into the hard stops:
-near a stop and moving or driven toward it, the PWM is limited to idle
-+- ``duty_limit_pct`` (the paper's 40-60 %), and the loop lands on the
-learned stop instead of driving beyond it.  "Near" includes a look-ahead
-of ``lookahead_s`` times the speed: a command acts only after the motor's
-dead time (19 ms) and the motor's own damping takes about one time constant
-(25 ms) to remove most of the speed, so at full speed (~900 %/s) the limit
-must start some 40 % of travel before the stop, at creep speed only
-``band_pct`` before it.  Soft-landing is active only when the reference lies
-in the band at that stop: a step to 85 % is braked by the position loop
-itself, and limiting its braking would make it overshoot.
+near a stop and moving toward it, the PWM is limited to idle
++- ``duty_limit_pct`` (the paper's 40-60 %).  "Moving" is the measured
+speed (the observer's carries the unmodelled forces as a bias at rest).
+"Near" includes a look-ahead of ``lookahead_s`` times the speed: a command
+acts only after the motor's dead time (19 ms) and the motor's own damping
+takes about one time constant (25 ms) to remove most of the speed, so at
+full speed (~800 %/s) the limit starts some 40 % of travel before the
+stop, at creep speed only ``band_pct`` before it.  It acts only when the
+reference lies in the band at that stop: a step to 85 % is braked by the
+position loop itself, and limiting its braking would make it overshoot.
 
 Why the limit lands softly: with 10 % drive the valve creeps at most at
-K_motor * (10 - friction) = ~170 %/s, and the position loop, now aiming at
-the stop, brakes within the same limit.  Without soft-landing the approach
-drive meets the seat at full speed.
+K_motor * (10 - friction) = ~170 %/s, and the position loop, aiming at the
+stop, brakes within the same limit: 32-34 %/s at the seat on the bench at
+2400 rpm, against 765-863 %/s when the approach drive meets the seat.  With
+the return spring and full-load exhaust force together above 10 % the
+limited drive can stall short of the seat; the loop then pushes it on in
+steps (soft-landing releases a valve at rest).
 """
 
 from __future__ import annotations
