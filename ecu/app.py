@@ -9,7 +9,8 @@ Modes (ECU_Status.Status_Mode):
 * STANDBY: demand mode STANDBY (or no demand yet); de-energised.
 * POSITION_CONTROL: closed-loop position control on the demanded position.
 * OPEN_LOOP: the demanded duty is applied as is (identification runs, eq. 2).
-* SAFE_STATE: feedback lost; the valve is driven open (open limits boost).
+* SAFE_STATE: a confirmed fault asks for it (see :mod:`ecu.monitors`): the
+  valve driven open, or the output stage off; feedback lost always ends here.
 * AUTOFIND: the end stops are being learned (:mod:`ecu.autofind`, eq. 14),
   at start-up (``EcuConfig.autofind_at_start``) or on Demand_Request
   AUTOFIND; the position controller is off meanwhile, the demand waits.  A
@@ -19,6 +20,9 @@ Modes (ECU_Status.Status_Mode):
 The measured position passes the pulsation filter of eq. (13)
 (:mod:`ecu.pulsation`), retuned from ENG_Status; the controller is told its
 lag.  Both features belong to the electric wastegate (:data:`FEATURES`).
+
+Diagnostics run every sample (:class:`~ecu.monitors.Monitors`); a
+Demand_Request CLEAR_DTC clears them.
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ from typing import Any
 
 from dbc.errors import ConfigError
 from ecu.autofind import AutoFind, AutoFindParams, LearnState
+from ecu.diagnostics import DiagnosticLimits, E2EState, E2EStateMachine
+from ecu.monitors import Inputs, Monitors, Reaction
 from ecu.pulsation import PulsationFilter, PulsationParams
 from ecu.registry import DEFAULT_CONTROLLER, make_controller
 
@@ -97,6 +103,7 @@ class EcuConfig:
     calibration: Calibration = Calibration()
     feedback_timeout_s: float = 0.02  # 20 feedback periods
     safe_open_duty_pct: float | None = None  # drive towards open without feedback; None: SAFE_OPEN_DUTY_PCT
+    limits: DiagnosticLimits = field(default_factory=DiagnosticLimits)
     autofind: AutoFindParams = field(default_factory=AutoFindParams)
     autofind_at_start: bool = False  # learn the stops before anything else (nothing stored yet)
     pulsation: PulsationParams | None = field(default_factory=PulsationParams)  # None: no filter
@@ -129,7 +136,10 @@ class EcuApp:
         self.duty_pct = 50.0
         self.energised = False
         self.position_pct = 0.0
+        self.motor_fault = False
+        self.overtemp = False
         self.learn_failed = False  # set by end-stop learning
+        self.monitors = Monitors(cfg.actuator, cfg.limits)
         features = FEATURES.get(cfg.actuator, frozenset())
         self._can_autofind = "autofind" in features
         self.autofind: AutoFind | None = None
@@ -146,18 +156,34 @@ class EcuApp:
         self.voltage_f: float | None = None  # pulsation-filtered sensor voltage
         self._engine_new = False  # an ENG_Status since the last retune
         self._engine_fresh: bool | None = None  # None: not tuned yet
+        self.e2e = E2EStateMachine(window=cfg.limits.e2e_window)
+        self.reaction = Reaction.NONE
 
     # --- inputs ---------------------------------------------------------
-    def on_feedback(self, t: float, voltage_v: float) -> None:
+    def on_feedback(self, t: float, voltage_v: float, motor_fault: bool = False, overtemp: bool = False) -> None:
         self.voltage_v = voltage_v
         self.t_feedback = t
+        self.motor_fault = motor_fault
+        self.overtemp = overtemp
+
+    def on_feedback_e2e(self, t: float, ok_frames: int, bad_frames: int) -> None:
+        """This sample's WG_Feedback receptions for the E2E state machine (once per sample)."""
+        e2e = self.e2e
+        for _ in range(ok_frames):
+            e2e.check(True)
+        for _ in range(bad_frames):
+            e2e.check(False)
+        if not ok_frames and not bad_frames and self.t_feedback is not None and t - self.t_feedback > 0.0025:
+            e2e.check(False)  # no new data although a frame is 1 ms due: tolerant of a frame's jitter
 
     def on_demand(self, t: float, mode: int, position_pct: float, request: int, duty_pct: float) -> None:
         self.demand_mode = DemandMode(mode)
         self.demand_pct = position_pct
         self.request = request
         self.demand_duty_pct = duty_pct
-        if request == Request.AUTOFIND and self._can_autofind and self.autofind is None:
+        if request == Request.CLEAR_DTC:
+            self.monitors.clear()
+        elif request == Request.AUTOFIND and self._can_autofind and self.autofind is None:
             self._autofind_pending = True
 
     def on_engine(self, t: float, speed_rpm: float, load_pct: float) -> None:
@@ -170,28 +196,34 @@ class EcuApp:
     def step(self, t: float) -> tuple[bool, float]:
         """The command for this sample: (energised, duty %)."""
         fresh = self.t_feedback is not None and t - self.t_feedback <= self.cfg.feedback_timeout_s
+        measured = self.calibration.position(self.voltage_v) if self.voltage_v is not None else 0.0
+        self.reaction = reaction = self.monitors.sample(
+            t,
+            Inputs(
+                voltage_v=self.voltage_v,
+                feedback_fresh=fresh,
+                e2e_state=self.e2e.state,
+                engine_fresh=self.t_engine is not None and t - self.t_engine <= self.cfg.limits.engine_timeout_s,
+                engine_expected=self.t_engine is not None,
+                controlling=self.mode is Mode.POSITION_CONTROL,
+                demand_pct=self.demand_pct,
+                position_pct=measured,
+                duty_pct=self.duty_pct,
+                motor_fault=self.motor_fault,
+                overtemp=self.overtemp,
+                learn_failed=self.learn_failed,
+            ),
+        )
         if self.voltage_v is None:
             return self._output(Mode.INIT, False, 50.0)
         self._filter(t, self.voltage_v)
-        if self.autofind is not None and not fresh:
-            self._end_autofind(t, "feedback lost during the find")
-        if not fresh:
+        if self.autofind is not None and (reaction >= Reaction.DRIVE_OPEN or not fresh):
+            self._end_autofind(t, "safe state (a fault, or feedback lost) during the find")
+        if reaction is Reaction.DEENERGISE:
+            return self._output(Mode.SAFE_STATE, False, 50.0)
+        if reaction is Reaction.DRIVE_OPEN or not fresh:
             return self._output(Mode.SAFE_STATE, True, self.safe_open_duty_pct)
-        measured = self.calibration.position(self.voltage_f if self.voltage_f is not None else self.voltage_v)
-        self.position_pct = measured
-        if self._autofind_pending or self.autofind is not None:
-            return self._autofind_step(t)
-        ctl = self.controller
-        if self.demand_mode is DemandMode.POSITION:
-            if self.mode is not Mode.POSITION_CONTROL:
-                ctl.reset(measured)
-            duty = ctl.step(measured, self.demand_pct)
-            self.position_pct = ctl.x2
-            return self._output(Mode.POSITION_CONTROL, True, duty)
-        if self.demand_mode is DemandMode.OPEN_LOOP:
-            ctl.hold_open_loop(self.demand_duty_pct, measured)
-            return self._output(Mode.OPEN_LOOP, True, self.demand_duty_pct)
-        return self._output(Mode.STANDBY, False, 50.0)
+        return self._control(t, measured)
 
     def _filter(self, t: float, voltage_v: float) -> None:
         """Eq. (13): the pulsation filter on the sensor voltage, retuned from the engine speed."""
@@ -207,6 +239,25 @@ class EcuApp:
             if self._set_lag is not None:
                 self._set_lag(filt.tau_s)
         self.voltage_f = filt.step(voltage_v)
+
+    def _control(self, t: float, measured: float) -> tuple[bool, float]:
+        """Closed- or open-loop control, when no fault intervenes."""
+        if self.voltage_f is not None:
+            measured = self.calibration.position(self.voltage_f)
+        self.position_pct = measured
+        if self._autofind_pending or self.autofind is not None:
+            return self._autofind_step(t)
+        ctl = self.controller
+        if self.demand_mode is DemandMode.POSITION:
+            if self.mode is not Mode.POSITION_CONTROL:
+                ctl.reset(measured)
+            duty = ctl.step(measured, self.demand_pct)
+            self.position_pct = ctl.x2
+            return self._output(Mode.POSITION_CONTROL, True, duty)
+        if self.demand_mode is DemandMode.OPEN_LOOP:
+            ctl.hold_open_loop(self.demand_duty_pct, measured)
+            return self._output(Mode.OPEN_LOOP, True, self.demand_duty_pct)
+        return self._output(Mode.STANDBY, False, 50.0)
 
     def _autofind_step(self, t: float) -> tuple[bool, float]:
         """One sample of the end-stop find; the calibration changes when it is done."""
@@ -251,6 +302,16 @@ class EcuApp:
         self.energised = energised
         self.duty_pct = duty
         return energised, duty
+
+    @property
+    def boost_limit(self) -> bool:
+        """Whether the engine is asked to limit boost (any safe state or a BOOST_LIMIT fault)."""
+        return self.reaction >= Reaction.BOOST_LIMIT or self.mode is Mode.SAFE_STATE
+
+    @property
+    def e2e_state(self) -> E2EState:
+        """The WG_Feedback E2E state."""
+        return self.e2e.state
 
     @property
     def speed_pct_s(self) -> float:

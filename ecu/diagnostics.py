@@ -101,11 +101,15 @@ class Dtc:
     def confirmed(self) -> bool:
         return bool(self.status & CONFIRMED)
 
-    def report(self, t: float, failed: bool | None) -> None:
-        """One test result at time ``t``: True failed, False passed, None not run."""
+    def report(self, t: float, failed: bool | None) -> bool:
+        """One test result at time ``t``: True failed, False passed, None not run.
+
+        Returns whether the status byte changed.
+        """
         if failed is None:
-            return
-        st = self.status & ~(NOT_COMPLETED_SINCE_CLEAR | NOT_COMPLETED_THIS_CYCLE)
+            return False
+        before = self.status
+        st = before & ~(NOT_COMPLETED_SINCE_CLEAR | NOT_COMPLETED_THIS_CYCLE)
         if failed:
             self._passes = 0
             self._fails += 1
@@ -121,6 +125,7 @@ class Dtc:
             if self._passes >= self.heal_after and st & TEST_FAILED:
                 st &= ~(TEST_FAILED | WARNING_INDICATOR)
         self.status = st
+        return st != before
 
     def clear(self) -> None:
         """ClearDiagnosticInformation: back to 'not completed since clear'."""

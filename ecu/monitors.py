@@ -105,32 +105,51 @@ class Monitors:
             DtcId.VACUUM_LOW: Dtc(DtcId.VACUUM_LOW, plaus, heal),
         }
         self.reaction = Reaction.NONE
+        self._table = REACTIONS[self.actuator]
+        self.changed: list[Dtc] = []
 
     def sample(self, t: float, x: Inputs) -> Reaction:
-        """Run every monitor once; returns the reaction to what is failed now."""
+        """Run every monitor once; returns the reaction to what is failed now.
+
+        DTCs whose status byte changed are appended to :attr:`changed` (the
+        node publishes and drains it).
+        """
         lim = self.limits
         d = self.dtcs
         v = x.voltage_v
-        in_range_known = v is not None and x.feedback_fresh
-        d[DtcId.SENSOR_RANGE_LOW].report(t, (v < lim.sensor_low_v) if in_range_known and v is not None else None)
-        d[DtcId.SENSOR_RANGE_HIGH].report(t, (v > lim.sensor_high_v) if in_range_known and v is not None else None)
         seen = v is not None
-        d[DtcId.FEEDBACK_TIMEOUT].report(t, (not x.feedback_fresh) if seen else None)
-        d[DtcId.FEEDBACK_E2E].report(t, None if x.e2e_state is E2EState.NODATA else x.e2e_state is E2EState.INVALID)
-        d[DtcId.ENGINE_SPEED_LOST].report(t, (not x.engine_fresh) if x.engine_expected else None)
+        in_range_known = seen and x.feedback_fresh
+        results = (
+            (DtcId.SENSOR_RANGE_LOW, (v < lim.sensor_low_v) if in_range_known and v is not None else None),
+            (DtcId.SENSOR_RANGE_HIGH, (v > lim.sensor_high_v) if in_range_known and v is not None else None),
+            (DtcId.FEEDBACK_TIMEOUT, (not x.feedback_fresh) if seen else None),
+            (DtcId.FEEDBACK_E2E, None if x.e2e_state is E2EState.NODATA else x.e2e_state is E2EState.INVALID),
+            (DtcId.ENGINE_SPEED_LOST, (not x.engine_fresh) if x.engine_expected else None),
+            (DtcId.ACTUATOR_FAULT, x.motor_fault if seen else None),
+            (DtcId.ACTUATOR_OVERTEMP, x.overtemp if seen else None),
+            (DtcId.ENDSTOP_LEARN_FAILED, x.learn_failed),
+        )
+        changed = False
+        for dtc_id, failed in results:
+            if d[dtc_id].report(t, failed):
+                changed = True
+                self.changed.append(d[dtc_id])
         tracking = None
         if x.controlling and in_range_known and not self._sensor_suspect():
             tracking = abs(x.demand_pct - x.position_pct) > lim.plausibility_error_pct
         # a vacuum valve that does not open although full vacuum is commanded
         # has lost its vacuum: that is VACUUM_LOW, not a position fault
         no_vacuum = self.actuator == "vacuum" and x.duty_pct <= 5.0 and tracking is True
-        d[DtcId.POSITION_PLAUSIBILITY].report(t, None if no_vacuum else tracking)
-        d[DtcId.VACUUM_LOW].report(t, True if no_vacuum else (False if tracking is False else None))
-        d[DtcId.ACTUATOR_FAULT].report(t, x.motor_fault if seen else None)
-        d[DtcId.ACTUATOR_OVERTEMP].report(t, x.overtemp if seen else None)
-        d[DtcId.ENDSTOP_LEARN_FAILED].report(t, x.learn_failed)
-        table = REACTIONS[self.actuator]
-        self.reaction = max((table[i] for i, dtc in d.items() if dtc.failed), default=Reaction.NONE)
+        for dtc_id, failed in (
+            (DtcId.POSITION_PLAUSIBILITY, None if no_vacuum else tracking),
+            (DtcId.VACUUM_LOW, True if no_vacuum else (False if tracking is False else None)),
+        ):
+            if d[dtc_id].report(t, failed):
+                changed = True
+                self.changed.append(d[dtc_id])
+        if changed:  # the reaction can only change with a status byte
+            table = self._table
+            self.reaction = max((table[i] for i, dtc in d.items() if dtc.failed), default=Reaction.NONE)
         return self.reaction
 
     def _sensor_suspect(self) -> bool:
@@ -151,3 +170,5 @@ class Monitors:
         """ClearDiagnosticInformation for every DTC."""
         for dtc in self.dtcs.values():
             dtc.clear()
+            self.changed.append(dtc)
+        self.reaction = Reaction.NONE

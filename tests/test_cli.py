@@ -69,4 +69,5 @@ def test_perf_prints_the_real_time_factor(capsys: pytest.CaptureFixture[str]) ->
     out = capsys.readouterr().out
     assert "real-time factor" in out
     frames = re.search(r"frames on the bus per run: (\d+)", out)
-    assert frames and int(frames.group(1)) == pytest.approx(1280, abs=20)  # 2.56 frames per ms
+    # DBC cycle times: 2 frames per ms, 6 per 10 ms, 6 per 100 ms, plus the DTC status changes at start
+    assert frames and int(frames.group(1)) == pytest.approx(0.5e3 * (2 + 0.6 + 0.06), abs=40)
