@@ -63,6 +63,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from dbc.errors import ConfigError
+from emulator.valve import ValveTravel
 
 
 @dataclass(frozen=True)
@@ -106,7 +107,7 @@ class ElectricParams:
         return max(0.0, (2.0 * self.stop_zeta * wn * self.T_motor - 1.0) / self.K_motor)
 
 
-class ElectricActuator:
+class ElectricActuator(ValveTravel):
     """State and integration of one electric actuator unit.
 
     Time is an input: :meth:`command` stamps a new duty with the time it was
@@ -154,23 +155,6 @@ class ElectricActuator:
         self.pulsation_hz = pulsation_hz
 
     # --- outputs ------------------------------------------------------
-    @property
-    def position_pct(self) -> float:
-        """True position % of this unit: 0 at its open stop, 100 at its closed stop."""
-        return 100.0 * (self.theta - self.theta_open) / (self.theta_closed - self.theta_open)
-
-    @property
-    def speed_pct_s(self) -> float:
-        """True speed in %/s of this unit's travel, positive = closing."""
-        return 100.0 * self.omega / (self.theta_closed - self.theta_open)
-
-    def sensed_theta(self) -> float:
-        """The position the sensor sees now (nominal %): the shaft plus the flap flutter."""
-        if self.in_contact == 2 or self.pulsation_hz <= 0.0:
-            return self.theta  # pressed on its seat, or no exhaust pulsation
-        amp = self.p.flutter_pct_at_full_load * self.load_pct * (self.theta_closed - self.theta_open) * 1e-4
-        return self.theta + amp * math.sin(self.pulsation_phase)
-
     @property
     def applied_duty_pct(self) -> float:
         """The PWM duty acting on the motor now (after the dead time)."""

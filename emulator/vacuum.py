@@ -77,6 +77,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from dbc.errors import ConfigError
+from emulator.valve import ValveTravel
 
 
 @dataclass(frozen=True)
@@ -141,7 +142,7 @@ class VacuumParams:
         return self.p_amb_kpa - self.epc_vac_max_kpa * (1.0 - s)
 
 
-class VacuumActuator:
+class VacuumActuator(ValveTravel):
     """State and integration of one vacuum wastegate unit.
 
     Same interface as :class:`emulator.electric.ElectricActuator`: time is an
@@ -208,23 +209,6 @@ class VacuumActuator:
         self.u_sol_pct = self.duty_pct = self.u_eff_pct
 
     # --- outputs ------------------------------------------------------
-    @property
-    def position_pct(self) -> float:
-        """True position % of this unit: 0 at its open stop, 100 at its seat."""
-        return 100.0 * (self.theta - self.theta_open) / (self.theta_closed - self.theta_open)
-
-    @property
-    def speed_pct_s(self) -> float:
-        """True speed in %/s of this unit's travel, positive = closing."""
-        return 100.0 * self.omega / (self.theta_closed - self.theta_open)
-
-    def sensed_theta(self) -> float:
-        """The position the sensor sees now (nominal %): the shaft plus the flap flutter."""
-        if self.in_contact == 2 or self.pulsation_hz <= 0.0:
-            return self.theta  # pressed on its seat, or no exhaust pulsation
-        amp = self.p.flutter_pct_at_full_load * self.load_pct * (self.theta_closed - self.theta_open) * 1e-4
-        return self.theta + amp * math.sin(self.pulsation_phase)
-
     @property
     def applied_duty_pct(self) -> float:
         """The EPC duty acting now (after the dead time); de-energised is 0 %."""

@@ -97,6 +97,11 @@ async def record(bench: SimBench, pulses: tuple[tuple[float, float], ...], hold_
     for duration, deviation in pulses:
         bench.open_loop(round(2.0 * (hold_pct + deviation)) / 2.0)  # Demand_Duty has 0.5 % steps
         await bench.run_for(duration)
+    return open_loop_response(bench, t0)
+
+
+def open_loop_response(bench: SimBench, t0: float) -> tuple[Array, Array]:
+    """(duty, measured position) per 1 ms feedback frame since an open-loop run began at ``t0``."""
     t_fb, volts = bench.trace.signal("Feedback_SensorVoltage")
     t_cmd, duty_cmd = bench.trace.signal("Command_Duty")
     keep = t_fb >= t0 + 0.05  # the ECU has switched to open loop

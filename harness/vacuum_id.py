@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ecu import vacuum
+from harness.ident import open_loop_response
 from harness.metrics import model_fit
 from harness.sim import SimBench, run_in_sim_time
 
@@ -83,14 +84,7 @@ async def record(bench: SimBench, segments: tuple[tuple[float, float], ...]) -> 
     for hold_s, duty in segments:
         bench.open_loop(duty)
         await bench.run_for(hold_s)
-    t_fb, volts = bench.trace.signal("Feedback_SensorVoltage")
-    t_cmd, duty_cmd = bench.trace.signal("Command_Duty")
-    keep = t_fb >= t0 + 0.05  # the ECU has switched to open loop
-    cal = bench.ecu.app.calibration
-    pos = np.array([cal.position(v) for v in volts[keep]])
-    # the duty commanded at (or just before) each feedback sample
-    idx = np.searchsorted(t_cmd, t_fb[keep], side="right") - 1
-    return duty_cmd[np.clip(idx, 0, duty_cmd.size - 1)], pos
+    return open_loop_response(bench, t0)
 
 
 async def _ramp_record(seed: int | None, rpm: float, throttle: float, ramp_s: float) -> tuple[Array, Array]:
