@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test bench lint clean
+.PHONY: setup demo test bench bench-realtime lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -25,6 +25,11 @@ test: $(STAMP)
 ## bench: benchmarks that print figures
 bench: $(STAMP)
 	$(VENV)/bin/wgbench perf --seconds 10 --repeat 3
+
+## bench-realtime: emulator and ECU as processes on udp_multicast in a loopback-only namespace (root)
+bench-realtime: $(STAMP)
+	unshare -n sh -c 'ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && \
+		$(VENV)/bin/wgbench perf --realtime --seconds 60 --rt-priority 10'
 
 ## lint: ruff and mypy
 lint: $(STAMP)

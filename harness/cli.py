@@ -149,9 +149,6 @@ def _identify(args: argparse.Namespace) -> int:
     return 0
 
 
-import harness.cli_realtime  # noqa: E402, F401  (registers the real-time subcommands)
-
-
 def _faults_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=1, help="actuator unit (default 1)")
 
@@ -194,6 +191,9 @@ def _fuzz(args: argparse.Namespace) -> int:
     return 0 if bad == 0 else 3
 
 
+import harness.cli_realtime  # noqa: E402, F401  (registers the real-time subcommands)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every registered subcommand."""
     parser = argparse.ArgumentParser(prog="wgbench", description="Wastegate position-control CAN bench")
@@ -216,4 +216,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run the registered module's main: under ``python -m`` this file is also
+    # loaded as harness.cli, and the real-time subcommands registered there
+    from harness.cli import main as registered_main
+
+    sys.exit(registered_main())

@@ -25,6 +25,8 @@ import pytest
 from dbc.codec import DBC_PATH, default_codec
 from dbc.e2e import E2EStatus
 from dbc.errors import BusSetupError
+from ecu.diagnostics import DtcId
+from emulator.faults import FaultId
 from emulator.unit import draw_unit
 from harness import buses
 from harness.hil import HilNode
@@ -262,3 +264,37 @@ def test_monitor_record_and_status_on_running_nodes(nodes: Procs, bus_spec: str,
     assert re.search(r"last ECU_Status: mode 3, .*\(demand 40 %\)", nodes.output("demand5")), nodes.output("demand5")
     for log in logs:  # ~1 s of the 1 kHz feedback in each format, read back by python-can
         assert 500 < len(_frames_by_name(log)["WG_Feedback"]) < 1500, log
+
+
+@pytest.mark.asyncio
+async def test_sensor_open_fault_across_processes(procs: Procs, bus_spec: str) -> None:
+    """A sensor-open fault requested from this process: confirmed DTC in ECU_Status, and the valve goes open."""
+    procs.start("emulator", "emulator", "--bus", bus_spec, "--seed", str(SEED), "--fault-injection")
+    procs.start("ecu", "ecu", "--bus", bus_spec, "--seed", str(SEED))
+    codec = default_codec()
+    seen: dict[str, list[dict[str, float]]] = {}
+
+    def collect(msg: can.Message) -> None:
+        decoded = codec.decode(msg.arbitration_id, msg.data)
+        if decoded.status is E2EStatus.OK and decoded.name in ("ECU_Status", "ECU_Dtc", "HIL_Truth"):
+            seen.setdefault(decoded.name, []).append(dict(decoded.signals))
+
+    bus = buses.open_bus(bus_spec)
+    port = HilNode.make_port(bus, codec)
+    port.tap = collect
+    hil = HilNode(RealtimeClock(), port)
+    try:
+        async with hil:
+            await _until(lambda: len(seen.get("HIL_Truth", [])) > 5 and "ECU_Status" in seen, 30.0, "the nodes")
+            hil.set_demand(60.0)
+            await _until(lambda: abs(seen["HIL_Truth"][-1]["Truth_Position"] - 60.0) < 2.0, 5.0, "60 %")
+            assert not any(s["Status_DtcConfirmed"] for s in seen["ECU_Status"])
+            hil.inject(int(FaultId.SENSOR_OPEN))
+            await _until(lambda: seen["ECU_Status"][-1]["Status_DtcConfirmed"] == 1, 5.0, "a confirmed DTC")
+            status = seen["ECU_Status"][-1]
+            assert status["Status_Mode"] == 4 and status["Status_BoostLimitRequest"] == 1  # SAFE_STATE
+            assert any(d["Dtc_Index"] == int(DtcId.SENSOR_RANGE_LOW) and d["Dtc_Confirmed"] for d in seen["ECU_Dtc"])
+            await _until(lambda: seen["HIL_Truth"][-1]["Truth_Position"] <= 5.0, 5.0, "the valve open")
+    finally:
+        bus.shutdown()
+    assert procs.procs["emulator"].poll() is None and procs.procs["ecu"].poll() is None
