@@ -46,6 +46,7 @@ FEEDBACK_S = LIMITS.feedback_timeout_s + 3 * PERIOD_S  # WG_Feedback: 1 ms frame
 ENGINE_S = LIMITS.engine_timeout_s + 3 * 0.010  # ENG_Status: 10 ms frames
 ACTUATOR_FLAG_S = 10 * PERIOD_S + TEN_PERIODS_S  # driver flags are debounced 10 samples
 PLAUSIBILITY_S = LIMITS.plausibility_samples * PERIOD_S + TEN_PERIODS_S
+VACUUM_PLAUSIBILITY_S = LIMITS.plausibility_samples_vacuum * PERIOD_S + TEN_PERIODS_S
 
 
 @dataclass(frozen=True)
@@ -63,7 +64,10 @@ class FaultCase:
     step_to_pct: float | None = None  # demand after the injection, so that a stuck valve shows
     can_open: bool = True  # whether the valve can physically still open
     actuator: str = "electric"
-    from_out_of_range: bool = False  # the bound counts from the voltage leaving 0.2..4.8 V (a drift)
+    # the bound counts from: the injection; the voltage leaving 0.2..4.8 V (a drift); the ECU's tracking
+    # error first exceeding its plausibility limit (a fault that develops, like a leaking vacuum tank)
+    bound_from: str = "inject"
+    run_s: float = RUN_AFTER_S  # how long the bench runs after the injection
 
 
 CASES: tuple[FaultCase, ...] = (
@@ -85,7 +89,7 @@ CASES: tuple[FaultCase, ...] = (
         DtcId.SENSOR_RANGE_HIGH,
         Reaction.DRIVE_OPEN,
         param=8.0,
-        from_out_of_range=True,
+        bound_from="out_of_range",
     ),
     FaultCase(
         "sensor stuck in range",
@@ -175,6 +179,45 @@ CASES: tuple[FaultCase, ...] = (
         Reaction.NONE,
         bound_s=ENGINE_S,
     ),
+    # vacuum wastegate: the valve closes by its spring when vacuum is missing, so a lost vacuum can only be
+    # answered by the engine (boost-limit request); an EPC stuck venting holds the valve closed likewise
+    FaultCase(
+        "vacuum leak",
+        FaultId.VACUUM_LEAK,
+        "mechanical",
+        DtcId.VACUUM_LOW,
+        Reaction.BOOST_LIMIT,
+        param=300.0,
+        step_to_pct=20.0,
+        can_open=False,
+        actuator="vacuum",
+        bound_s=VACUUM_PLAUSIBILITY_S,
+        bound_from="tracking",
+        run_s=5.0,
+    ),
+    # without a pressure sensor an EPC stuck venting looks exactly like a lost vacuum
+    FaultCase(
+        "EPC stuck venting",
+        FaultId.EPC_STUCK,
+        "mechanical",
+        DtcId.VACUUM_LOW,
+        Reaction.BOOST_LIMIT,
+        param=100.0,
+        step_to_pct=20.0,
+        can_open=False,
+        actuator="vacuum",
+        bound_s=VACUUM_PLAUSIBILITY_S,
+        bound_from="tracking",
+        run_s=5.0,
+    ),
+    FaultCase(
+        "vacuum sensor open circuit",
+        FaultId.SENSOR_OPEN,
+        "electrical",
+        DtcId.SENSOR_RANGE_LOW,
+        Reaction.DRIVE_OPEN,
+        actuator="vacuum",
+    ),
 )
 
 
@@ -204,28 +247,41 @@ def judge(case: FaultCase, trace: Trace, safe_duty_pct: float) -> FaultResult:
     t_inj, _ = trace.signal("Fault_Id")
     injected = float(t_inj[0]) if t_inj.size else math.inf
     detected = math.inf
+    t_dtc, dtcs = trace.message("ECU_Dtc")
     if case.expected is not None:
-        t, values = trace.message("ECU_Dtc")
-        mask = (values["Dtc_Index"] == int(case.expected)) & (values["Dtc_Confirmed"] == 1)
-        detected = _first(t, mask, injected)
+        mask = (dtcs["Dtc_Index"] == int(case.expected)) & (dtcs["Dtc_Confirmed"] == 1)
+        detected = _first(t_dtc, mask, injected)
+    # the reaction follows a confirmed DTC (whichever confirms first): a command that merely looks like
+    # the safe state before that (a vacuum PI saturating at 0 % on an opening step) is control, not safety
+    reacted = _first(t_dtc, dtcs["Dtc_Confirmed"] == 1, injected)
     safe = math.inf
     if case.reaction is Reaction.DEENERGISE:
         t, v = trace.signal("Command_Mode")
-        safe = _first(t, v == 0, injected)
+        safe = _first(t, v == 0, reacted)
     elif case.reaction is Reaction.DRIVE_OPEN:
         t, values = trace.message("WG_Command")
         safe = _first(
-            t, (values["Command_Mode"] == 1) & (np.abs(values["Command_Duty"] - safe_duty_pct) < 0.01), injected
+            t, (values["Command_Mode"] == 1) & (np.abs(values["Command_Duty"] - safe_duty_pct) < 0.01), reacted
         )
     elif case.reaction is Reaction.BOOST_LIMIT:
         t, v = trace.signal("Status_BoostLimitRequest")
-        safe = _first(t, v == 1, injected)
+        safe = _first(t, v == 1, reacted)
     t, pos = trace.signal("Truth_Position")
     opened = _first(t, pos <= 5.0, injected)
     start = injected
-    if case.from_out_of_range:
+    if case.bound_from == "out_of_range":
         t_v, volts = trace.signal("Feedback_SensorVoltage")
         start = _first(t_v, (volts < LIMITS.sensor_low_v) | (volts > LIMITS.sensor_high_v), injected)
+    elif case.bound_from == "tracking":
+        # the vacuum monitor counts while the tracking error exceeds its limit at full vacuum (duty <= 5 %);
+        # read off ECU_Status (10 ms), so the start is known to one status period, which the bound allows
+        t_s, status = trace.message("ECU_Status")
+        t_d, dem = trace.signal("Demand_Position")
+        demand = dem[np.clip(np.searchsorted(t_d, t_s, side="right") - 1, 0, dem.size - 1)]
+        failing = (np.abs(demand - status["Status_Position"]) > LIMITS.plausibility_error_pct) & (
+            status["Status_Duty"] <= 5.0
+        )
+        start = _first(t_s, failing, injected) - 0.010
     checks: dict[str, bool] = {"detected": case.expected is None or math.isfinite(detected)}
     if case.expected is not None:
         # comms faults are judged on the safe state (when there is one), the others on the confirmed DTC;
@@ -248,7 +304,7 @@ async def run_case_async(case: FaultCase, seed: int = 1) -> FaultResult:
         bench.hil.inject(int(case.fault), mode=int(case.mode), param=case.param)
         if case.step_to_pct is not None:
             bench.demand(case.step_to_pct)
-        await bench.run_for(RUN_AFTER_S)
+        await bench.run_for(case.run_s)
         return judge(case, bench.trace, bench.ecu.app.safe_open_duty_pct)
 
 
@@ -280,7 +336,8 @@ def print_matrix(results: list[FaultResult]) -> None:
         )
     print(
         "bound: electrical and mechanical faults to the confirmed DTC (debounce + 10 control periods; a drift"
-        " counted from leaving 0.2..4.8 V), comms faults to the safe state (timeout + 3 frame periods)"
+        " counted from leaving 0.2..4.8 V, a vacuum loss from the valve failing to follow at full vacuum),"
+        " comms faults to the safe state (timeout + 3 frame periods)"
     )
     print(
         f"valve >= 95 % open within {ELECTRIC_TRAVEL_S * 1e3:.0f} ms of a driven safe state, "

@@ -83,14 +83,14 @@ class HilNode(Node):
         self, fault_id: int, *, mode: int = 0, param: float = 0.0, duration_s: float = 0.0, action: int = 1
     ) -> None:
         """Queue a HIL_FaultInject request (sent with the next tick); duration 0 = until cleared."""
-        _check(param, -32.768, 32.767, "fault parameter")
+        _check(param, -327.68, 327.67, "fault parameter")
         _check(duration_s, 0.0, 65.535, "fault duration s")
         self._faults.append(
             {
                 "Fault_Action": action,
                 "Fault_Id": int(fault_id),
                 "Fault_Mode": mode,
-                "Fault_Param": round(param * 1000) / 1000,
+                "Fault_Param": round(param * 100) / 100,
                 "Fault_Duration": round(duration_s * 1000),
             }
         )

@@ -234,3 +234,22 @@ def test_receiver_judges_any_payload_as_the_codec_does(name: str, payload: bytes
     got = Receiver(CODEC, (name,)).decode(fid, payload)  # a fresh receiver: the first frame has no sequence
     assert got.status is stateless.status
     assert got.signals == stateless.signals
+
+
+@pytest.mark.parametrize(("fid", "data"), _sample_frames(), ids=NAMES)
+def test_every_double_bit_flip_is_detected(fid: int, data: bytes) -> None:
+    """All C(n, 2) two-bit errors of each protected frame (up to 2016 per 8-byte frame) give WRONG_CRC.
+
+    Whether a CRC detects an error depends on the error pattern only (the CRC
+    is linear), so one frame per message covers every payload of its length.
+    """
+    nbits = len(data) * 8
+    missed = []
+    for a in range(nbits):
+        for b in range(a + 1, nbits):
+            corrupted = bytearray(data)
+            corrupted[a // 8] ^= 1 << (a % 8)
+            corrupted[b // 8] ^= 1 << (b % 8)
+            if CODEC.decode(fid, corrupted).status is not E2EStatus.WRONG_CRC:
+                missed.append((a, b))
+    assert missed == []
