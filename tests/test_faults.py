@@ -79,3 +79,33 @@ async def test_no_false_dtc_in_15_minutes_of_nominal_running(rpm: float, throttl
             ]
         assert bench.now == pytest.approx(900.0, abs=0.01)
         assert bench.ecu.port.stats.counters("WG_Feedback").errors == 0
+
+
+@pytest.mark.asyncio
+async def test_babbling_node_at_full_bus_rate_is_counted_and_control_goes_on() -> None:
+    """ID 0x001 flooded at about 500 kbit/s for 8-byte frames (4 per ms): counted, queues stay short, memory flat."""
+    import tracemalloc
+
+    async with SimBench(seed=1, start_pct=50.0, fault_injection=True, keep_frames=False) as bench:
+        bench.demand(50.0)
+        await bench.run_for(0.5)
+        bench.hil.inject(int(FaultId.BABBLING_NODE), param=4.0)
+        await bench.run_for(0.5)
+        tracemalloc.start()
+        try:
+            before = tracemalloc.get_traced_memory()[0]
+            for k in range(4):
+                bench.demand(30.0 if k % 2 else 70.0)
+                await bench.run_for(0.5)
+            grown = tracemalloc.get_traced_memory()[0] - before
+        finally:
+            tracemalloc.stop()
+        stats = bench.ecu.port.stats
+        assert stats.unknown_id == pytest.approx(4 * 2500, rel=0.01)  # every flood frame seen and counted
+        assert stats.dropped_overflow == 0
+        # what waits for a node is at most what one of its periods brings (the harness polls every 10 ms)
+        assert all(len(b._queue) < 120 for b in bench._buses)  # type: ignore[attr-defined]
+        assert grown < 200_000  # bytes over 2 s and 8000 flood frames: nothing piles up
+        assert not bench.ecu.app.monitors.any_active
+        # still controlling: the last step (to 30 %) was followed
+        assert abs(bench.ecu.app.position_pct - 30.0) < 1.0
