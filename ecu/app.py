@@ -35,7 +35,7 @@ from typing import Any
 from dbc.errors import ConfigError
 from ecu.autofind import AutoFind, AutoFindParams, LearnState
 from ecu.diagnostics import DiagnosticLimits, E2EState, E2EStateMachine
-from ecu.monitors import Inputs, Monitors, Reaction
+from ecu.monitors import Monitors, Reaction
 from ecu.pulsation import PulsationFilter, PulsationParams
 from ecu.registry import DEFAULT_CONTROLLER, make_controller
 
@@ -116,7 +116,8 @@ class EcuApp:
         self.cfg = cfg = config or EcuConfig()
         name = cfg.controller or DEFAULT_CONTROLLER.get(cfg.actuator)
         if name is None:
-            raise ConfigError(f"no default controller for actuator {cfg.actuator!r}")
+            known = ", ".join(sorted(DEFAULT_CONTROLLER))
+            raise ConfigError(f"unknown actuator {cfg.actuator!r}; choose from {known}")
         self.controller = make_controller(name, cfg.controller_params)
         safe = cfg.safe_open_duty_pct if cfg.safe_open_duty_pct is not None else SAFE_OPEN_DUTY_PCT.get(cfg.actuator)
         if safe is None:
@@ -197,22 +198,20 @@ class EcuApp:
         """The command for this sample: (energised, duty %)."""
         fresh = self.t_feedback is not None and t - self.t_feedback <= self.cfg.feedback_timeout_s
         measured = self.calibration.position(self.voltage_v) if self.voltage_v is not None else 0.0
-        self.reaction = reaction = self.monitors.sample(
+        self.reaction = reaction = self.monitors.sample_values(
             t,
-            Inputs(
-                voltage_v=self.voltage_v,
-                feedback_fresh=fresh,
-                e2e_state=self.e2e.state,
-                engine_fresh=self.t_engine is not None and t - self.t_engine <= self.cfg.limits.engine_timeout_s,
-                engine_expected=self.t_engine is not None,
-                controlling=self.mode is Mode.POSITION_CONTROL,
-                demand_pct=self.demand_pct,
-                position_pct=measured,
-                duty_pct=self.duty_pct,
-                motor_fault=self.motor_fault,
-                overtemp=self.overtemp,
-                learn_failed=self.learn_failed,
-            ),
+            self.voltage_v,
+            fresh,
+            self.e2e.state,
+            self.t_engine is not None and t - self.t_engine <= self.cfg.limits.engine_timeout_s,
+            self.t_engine is not None,
+            self.mode is Mode.POSITION_CONTROL,
+            self.demand_pct,
+            measured,
+            self.duty_pct,
+            self.motor_fault,
+            self.overtemp,
+            self.learn_failed,
         )
         if self.voltage_v is None:
             return self._output(Mode.INIT, False, 50.0)

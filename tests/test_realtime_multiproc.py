@@ -243,7 +243,8 @@ def test_monitor_record_and_status_on_running_nodes(nodes: Procs, bus_spec: str,
     logs = [tmp_path / f"short{suffix}" for suffix in (".log", ".asc", ".blf")]
     profile = tmp_path / "profile.csv"
     profile.write_text("# time_s, demand_pct, rpm\n0.0, 60, 2400\n0.3, 40\n")
-    listeners = [("monitor", "--duration", "1.0"), ("status", "--duration", "0.6")]
+    # seven processes start at once on two cores: give the status listener time for a 100 ms frame
+    listeners = [("monitor", "--duration", "1.0"), ("status", "--duration", "2.0")]
     listeners += [("record", str(log), "--duration", "1.0") for log in logs]
     listeners += [("demand", "--profile", str(profile), "--hold", "0.7")]
     run = {
