@@ -101,6 +101,15 @@ class Dtc:
     def confirmed(self) -> bool:
         return bool(self.status & CONFIRMED)
 
+    @property
+    def settled(self) -> bool:
+        """A passing result would change nothing but the pass count.
+
+        No failure present or being debounced, and the test has completed
+        since the clear; the pass count only matters while a failure heals.
+        """
+        return not self._fails and not self.status & (TEST_FAILED | STATUS_AFTER_CLEAR)
+
     def report(self, t: float, failed: bool | None) -> bool:
         """One test result at time ``t``: True failed, False passed, None not run.
 

@@ -107,6 +107,9 @@ class Monitors:
         self.reaction = Reaction.NONE
         self._table = REACTIONS[self.actuator]
         self.changed: list[Dtc] = []
+        # every DTC settled (Dtc.settled): a sample in which every run test
+        # passes changes nothing, so sample_values can skip the DTCs
+        self._quiet = False
 
     def sample(self, t: float, x: Inputs) -> Reaction:
         """Run every monitor once; returns the reaction to what is failed now.
@@ -114,6 +117,77 @@ class Monitors:
         DTCs whose status byte changed are appended to :attr:`changed` (the
         node publishes and drains it).
         """
+        reaction = self._sample(t, x)
+        self._quiet = all(dtc.settled for dtc in self.dtcs.values())
+        return reaction
+
+    def sample_values(
+        self,
+        t: float,
+        voltage_v: float | None,
+        feedback_fresh: bool,
+        e2e_state: E2EState,
+        engine_fresh: bool,
+        engine_expected: bool,
+        controlling: bool,
+        demand_pct: float,
+        position_pct: float,
+        duty_pct: float,
+        motor_fault: bool,
+        overtemp: bool,
+        learn_failed: bool,
+    ) -> Reaction:
+        """:meth:`sample` with the :class:`Inputs` fields as arguments, for the 1 kHz ECU sample.
+
+        Same results as :meth:`sample`.  While every DTC is settled and every
+        test that runs passes -- the normal state of a healthy bench -- no DTC
+        can change, and the sample costs one test of the inputs instead of
+        ten debounce updates and an :class:`Inputs`.
+        """
+        if self._quiet:
+            lim = self.limits
+            v = voltage_v
+            # any monitor that would report a failure, with the conditions of _sample
+            if not (
+                (
+                    v is not None
+                    and (
+                        (feedback_fresh and (v < lim.sensor_low_v or v > lim.sensor_high_v))
+                        or not feedback_fresh
+                        or motor_fault
+                        or overtemp
+                    )
+                )
+                or e2e_state is E2EState.INVALID
+                or (engine_expected and not engine_fresh)
+                or learn_failed
+                or (
+                    controlling
+                    and v is not None
+                    and feedback_fresh
+                    and abs(demand_pct - position_pct) > lim.plausibility_error_pct
+                )
+            ):
+                return self.reaction
+        return self.sample(
+            t,
+            Inputs(
+                voltage_v,
+                feedback_fresh,
+                e2e_state,
+                engine_fresh,
+                engine_expected,
+                controlling,
+                demand_pct,
+                position_pct,
+                duty_pct,
+                motor_fault,
+                overtemp,
+                learn_failed,
+            ),
+        )
+
+    def _sample(self, t: float, x: Inputs) -> Reaction:
         lim = self.limits
         d = self.dtcs
         v = x.voltage_v
@@ -172,3 +246,4 @@ class Monitors:
             dtc.clear()
             self.changed.append(dtc)
         self.reaction = Reaction.NONE
+        self._quiet = False

@@ -130,6 +130,51 @@ def test_each_monitor_sets_its_dtc_and_reaction(
     assert not mon.any_confirmed
 
 
+def _random_inputs(rng: random.Random) -> Inputs:
+    # mostly a healthy sample, each monitor's failing side now and then, in runs
+    # long enough to debounce and to heal
+    def rare(p: float = 0.02) -> bool:
+        return rng.random() < p
+
+    return Inputs(
+        voltage_v=None if rare(0.005) else rng.choice([2.5, 2.5, 2.5, 0.1, 4.9, 0.2, 4.8, float("nan")]),
+        feedback_fresh=not rare(),
+        e2e_state=rng.choice([E2EState.VALID] * 20 + list(E2EState)),
+        engine_fresh=not rare(),
+        engine_expected=not rare(0.01),
+        controlling=not rare(0.05),
+        demand_pct=50.0,
+        position_pct=rng.choice([50.0, 50.0, 50.0, 50.0, 45.0, 65.0, 60.0, 40.0]),
+        duty_pct=rng.choice([50.0, 50.0, 3.0, 5.0]),
+        motor_fault=rare(),
+        overtemp=rare(),
+        learn_failed=rare(),
+    )
+
+
+@pytest.mark.parametrize(("actuator", "seed"), [("electric", 1), ("electric", 2), ("vacuum", 3)])
+def test_sample_values_matches_sample(actuator: str, seed: int) -> None:
+    """The 1 kHz entry point (with its shortcut while all is well) against the full evaluation."""
+    rng = random.Random(seed)
+    ref, fast = Monitors(actuator), Monitors(actuator)
+    k = 0
+    for _ in range(300):  # runs of one input, so debounce counts and heal counts are reached
+        x = _random_inputs(rng) if rng.random() < 0.5 else _inputs()
+        if rng.random() < 0.01:
+            ref.clear()
+            fast.clear()
+        for _ in range(rng.choice([1, 5, 20, 60, 400])):
+            t = k * 1e-3
+            k += 1
+            assert fast.sample_values(t, *vars(x).values()) is ref.sample(t, x)
+            assert [d.id for d in fast.changed] == [d.id for d in ref.changed]
+            fast.changed.clear()
+            ref.changed.clear()
+            for i, d in ref.dtcs.items():
+                f = fast.dtcs[i]
+                assert (f.status, f.occurrences, f.confirmed_t) == (d.status, d.occurrences, d.confirmed_t)
+
+
 def test_injection_is_refused_unless_enabled() -> None:
     off = FaultInjector(enabled=False, rng=random.Random(0))
     assert not off.request(0.0, FaultAction.INJECT, FaultId.SENSOR_OPEN, FaultMode.VALUE, 0.0, 0.0)
