@@ -6,7 +6,8 @@ little-endian integers (every message of ``wastegate.dbc``), the frame is one
 little-endian integer and each signal a masked shift of it.  This module
 writes, once per message, a straight-line Python function for each
 direction (range checks folded in) and compiles it; encode drops from ~10 us
-to ~2 us.  The tests encode and decode every message with both paths and
+to ~2 us.  A decode range check that no raw value of the field can fail (a
+1-bit flag, a full-range scaled field) is left out.  The tests encode and decode every message with both paths and
 require identical bytes, values and rejections.
 """
 
@@ -28,6 +29,20 @@ def supports(message: Message) -> bool:
     return not message.is_multiplexed() and all(
         s.byte_order == "little_endian" and not s.is_float for s in message.signals
     )
+
+
+def _always_in_range(
+    length: int, signed: bool, scale: float, offset: float, identity: bool, low: float, high: float
+) -> bool:
+    """Whether every raw value of a field decodes within its limits (the decoder's check can go).
+
+    ``r * scale + offset`` in floats is monotonic in ``r`` (rounding is), so
+    the two extreme raw values decide; they are evaluated with the decoder's
+    own expression.
+    """
+    raws = (-(1 << (length - 1)), (1 << (length - 1)) - 1) if signed else (0, (1 << length) - 1)
+    values = [r if identity else r * scale + offset for r in raws]
+    return all(low - 1e-9 <= v <= high + 1e-9 for v in values)
 
 
 class FastPacker:
@@ -61,7 +76,8 @@ class FastPacker:
             if s.is_signed:
                 dec.append(f"    if r{i} >> {s.length - 1}: r{i} -= {1 << s.length}")
             dec.append(f"    v{i} = r{i}" if identity else f"    v{i} = r{i} * sc{i} + of{i}")
-            dec.append(f"    if not lo{i} - 1e-9 <= v{i} <= hi{i} + 1e-9: return None")
+            if not _always_in_range(s.length, s.is_signed, scale, offset, identity, low, high):
+                dec.append(f"    if not lo{i} - 1e-9 <= v{i} <= hi{i} + 1e-9: return None")
             out_items.append(f"{s.name!r}: v{i}")
             if s.name == crc:
                 continue  # zero at encode time

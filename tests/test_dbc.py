@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dbc import DBC_PATH, Codec, E2EStatus, EncodeError, Receiver, crc8_j1850, default_codec, e2e_crc
-from dbc.e2e import SequenceCheck
+from dbc.e2e import SequenceCheck, protect
 
 CODEC = default_codec()
 REFERENCE = Codec(fast=False)  # cantools for every message: the reference
@@ -234,6 +234,27 @@ def test_receiver_judges_any_payload_as_the_codec_does(name: str, payload: bytes
     got = Receiver(CODEC, (name,)).decode(fid, payload)  # a fresh receiver: the first frame has no sequence
     assert got.status is stateless.status
     assert got.signals == stateless.signals
+
+
+@settings(max_examples=3000, deadline=None)
+@given(st.sampled_from(NAMES), st.binary(min_size=9, max_size=9), st.integers(0, 15))
+def test_fast_decode_judges_any_protected_payload_as_cantools(name: str, raw: bytes, counter: int) -> None:
+    """Payloads with a valid CRC: every raw field value, in and out of range, decodes as cantools does."""
+    spec = CODEC.spec(name)
+    payload = bytearray(raw[: spec.length])
+    protect(spec.data_id, payload, counter)
+    fast = CODEC.decode(spec.frame_id, payload)
+    reference = REFERENCE.decode(spec.frame_id, payload)
+    assert fast.status is reference.status
+    assert fast.signals == pytest.approx(reference.signals, abs=1e-9)
+
+
+def test_fast_decode_keeps_the_range_checks_a_raw_value_can_fail() -> None:
+    spec = CODEC.spec("WG_Command")
+    payload = bytearray(spec.length)
+    payload[1] = 0x30  # Command_Mode raw 3, above its limit 1
+    protect(spec.data_id, payload, 0)
+    assert CODEC.decode(spec.frame_id, payload).status is E2EStatus.OUT_OF_RANGE
 
 
 @pytest.mark.parametrize(("fid", "data"), _sample_frames(), ids=NAMES)
