@@ -22,6 +22,7 @@ import can
 from dbc.codec import Codec, Decoded, Receiver
 from dbc.e2e import E2EStatus
 from harness.clock import Clock
+from harness.frames import tx_frame
 from harness.stats import LoopStats, RxStats
 
 
@@ -117,7 +118,7 @@ class BusPort:
 
     def send_frame(self, fid: int, data: bytes, now: float) -> can.Message:
         """Put one raw frame on the bus (counted; a bus error is counted, not raised)."""
-        msg = can.Message(timestamp=now, arbitration_id=fid, is_extended_id=False, data=data, check=False)
+        msg = tx_frame(now, fid, data)
         try:
             self.bus.send(msg)
         except can.CanError:

@@ -4,9 +4,10 @@ It behaves like python-can's ``virtual`` interface (every bus on the same
 channel name receives what the others send, optionally its own frames too)
 with two differences that matter in a single-threaded simulated-time loop:
 
-* a frame is copied once with the Message constructor, and that copy is
-  shared by the receivers, instead of a ``deepcopy`` per receiver (measured:
-  send to two receivers 17 us -> 2.5 us); receivers must not modify it;
+* a frame is copied once (:func:`harness.frames.received_copy`, the Message
+  constructor's result without its cost), and that copy is shared by the
+  receivers, instead of a ``deepcopy`` per receiver (measured: send to two
+  receivers 17 us -> 2.5 us); receivers must not modify it;
 * ``recv`` never blocks: in simulated time nothing can arrive while the only
   thread waits, so an empty queue returns ``None`` at once.
 
@@ -22,6 +23,8 @@ from collections import deque
 from typing import Any, ClassVar
 
 import can
+
+from harness.frames import received_copy
 
 
 class SimBus(can.BusABC):
@@ -44,19 +47,7 @@ class SimBus(can.BusABC):
             raise can.CanOperationError("wgsim bus is shut down")
         # one copy, shared by every receiver: receivers must treat received
         # frames as read-only (the bench's nodes and recorder do)
-        copy = can.Message(
-            timestamp=msg.timestamp,
-            arbitration_id=msg.arbitration_id,
-            is_extended_id=msg.is_extended_id,
-            is_remote_frame=msg.is_remote_frame,
-            is_error_frame=msg.is_error_frame,
-            dlc=msg.dlc,
-            data=bytes(msg.data),
-            is_fd=msg.is_fd,
-            channel=self._channel_name,
-            is_rx=True,
-            check=False,
-        )
+        copy = received_copy(msg, self._channel_name)
         own = self._own
         for peer in self._peers:
             if peer is not self or own:

@@ -1,0 +1,75 @@
+"""python-can Messages for the per-frame paths, built without the constructor's generality.
+
+Every frame the bench sends is built twice (the sender's message, and the
+receivers' copy on ``wgsim``).  ``can.Message(...)`` spends most of its
+0.6 us on keyword handling and type dispatch of ``data``; setting the slots
+directly costs 0.3 us.  The result is the same Message the constructor
+gives (the tests compare every slot, and that the slot set is still
+python-can's), so anything downstream -- a real interface, a logger, a
+reader -- sees no difference.
+"""
+
+from __future__ import annotations
+
+import can
+
+_new = object.__new__
+_Message = can.Message
+
+# the slots set below: the tests check this against can.Message.__slots__
+SLOTS = frozenset(
+    {
+        "timestamp",
+        "arbitration_id",
+        "is_extended_id",
+        "is_remote_frame",
+        "is_error_frame",
+        "channel",
+        "is_fd",
+        "is_rx",
+        "bitrate_switch",
+        "error_state_indicator",
+        "data",
+        "dlc",
+    }
+)
+
+
+def tx_frame(timestamp: float, arbitration_id: int, data: bytes | bytearray) -> can.Message:
+    """``can.Message(timestamp=..., arbitration_id=..., is_extended_id=False, data=data)``."""
+    msg: can.Message = _new(_Message)
+    msg.timestamp = timestamp
+    msg.arbitration_id = arbitration_id
+    msg.is_extended_id = False
+    msg.is_remote_frame = False
+    msg.is_error_frame = False
+    msg.channel = None
+    msg.is_fd = False
+    msg.is_rx = True
+    msg.bitrate_switch = False
+    msg.error_state_indicator = False
+    msg.data = payload = data if type(data) is bytearray else bytearray(data)
+    msg.dlc = len(payload)
+    return msg
+
+
+def received_copy(msg: can.Message, channel: str) -> can.Message:
+    """The copy of a sent frame that receivers get: ``can.Message`` of its fields on ``channel``, ``is_rx``.
+
+    As the constructor: a remote frame carries no data; bit-rate switch and
+    error state indicator are not carried over.
+    """
+    copy: can.Message = _new(_Message)
+    copy.timestamp = msg.timestamp
+    copy.arbitration_id = msg.arbitration_id
+    copy.is_extended_id = msg.is_extended_id
+    copy.is_remote_frame = remote = msg.is_remote_frame
+    copy.is_error_frame = msg.is_error_frame
+    copy.channel = channel
+    copy.is_fd = msg.is_fd
+    copy.is_rx = True
+    copy.bitrate_switch = False
+    copy.error_state_indicator = False
+    copy.data = bytearray() if remote else bytearray(msg.data)
+    copy.dlc = msg.dlc
+    return copy
