@@ -11,6 +11,7 @@ runs on an ordinary loop (see :mod:`harness.realtime`).
 from __future__ import annotations
 
 import asyncio
+import collections
 import selectors
 from typing import Any, Protocol
 
@@ -97,9 +98,26 @@ class _VirtualSelector(selectors.BaseSelector):
             self.now += timeout
         return []
 
+    def advance(self, timeout: float) -> bool:
+        """Advance as ``select(timeout)`` does when no descriptor is ready; False if one is."""
+        self._polls += 1
+        if self._polls % 64 == 0 and self._inner.select(0):
+            return False
+        self.now += timeout
+        return True
+
+
+# asyncio's own bound on one select() wait (base_events.MAXIMUM_SELECT_TIMEOUT)
+_MAX_SELECT_S = 24 * 3600
+
 
 class SimEventLoop(asyncio.SelectorEventLoop):
     """An asyncio loop whose clock is simulated time, starting at 0.0 s."""
+
+    # BaseEventLoop's run state, read by advance_to (not in the type stubs)
+    _ready: collections.deque[asyncio.Handle]
+    _scheduled: list[asyncio.TimerHandle]
+    _stopping: bool
 
     def __init__(self) -> None:
         self._virtual = _VirtualSelector()
@@ -109,6 +127,27 @@ class SimEventLoop(asyncio.SelectorEventLoop):
 
     def time(self) -> float:
         return self._virtual.now
+
+    def advance_to(self, when: float) -> bool:
+        """Move simulated time to ``when`` as the loop's next iteration would, if ``when`` is all it would do.
+
+        True when nothing is ready to run and no other timer falls due before
+        or with ``when``: time is then exactly where a timer at ``when``
+        would have found it, and the caller does now what that timer would
+        have done, without the loop iteration.  False: nothing changed,
+        schedule the timer.
+        """
+        if self._ready or self._stopping:
+            return False
+        now = self._virtual.now
+        timeout = when - now  # as _run_once computes it
+        if not 0 < timeout <= _MAX_SELECT_S:
+            return False
+        scheduled = self._scheduled
+        # the iteration also runs every timer due within the clock resolution of the new time
+        if scheduled and scheduled[0].when() < now + timeout + self._clock_resolution:
+            return False
+        return self._virtual.advance(timeout)
 
 
 class SimEventLoopPolicy(asyncio.DefaultEventLoopPolicy):

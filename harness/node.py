@@ -21,7 +21,7 @@ import can
 
 from dbc.codec import Codec, Decoded, Receiver
 from dbc.e2e import E2EStatus
-from harness.clock import Clock
+from harness.clock import Clock, SimEventLoop
 from harness.frames import tx_frame
 from harness.stats import LoopStats, RxStats
 
@@ -266,13 +266,19 @@ class Lockstep:
     def _fire(self) -> None:
         loop = self._loop
         assert loop is not None  # set before the first timer is scheduled
+        nodes, t0, period = self.nodes, self._t0, self.period_s
+        # on a SimEventLoop, the periods until the next other timer need no
+        # loop iteration each: the loop moves time on as its timer would
+        advance = loop.advance_to if isinstance(loop, SimEventLoop) else None
         try:
-            self._k = _tick_all(self.nodes, self._t0, self._k, self.period_s, loop.time()) + 1
+            self._k = _tick_all(nodes, t0, self._k, period, loop.time()) + 1
+            while advance is not None and advance(t0 + self._k * period):
+                self._k = _tick_all(nodes, t0, self._k, period, loop.time()) + 1
         except Exception as err:  # kept for the owner; the bench stops ticking
             self.error = err
             self._handle = None
             return
-        self._handle = loop.call_at(self._t0 + self._k * self.period_s, self._fire)
+        self._handle = loop.call_at(t0 + self._k * period, self._fire)
 
     async def __aexit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
