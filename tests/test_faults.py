@@ -109,3 +109,22 @@ async def test_babbling_node_at_full_bus_rate_is_counted_and_control_goes_on() -
         assert not bench.ecu.app.monitors.any_active
         # still controlling: the last step (to 30 %) was followed
         assert abs(bench.ecu.app.position_pct - 30.0) < 1.0
+
+
+@pytest.mark.asyncio
+async def test_the_actuator_de_energises_itself_when_commands_stop() -> None:
+    """No WG_Command for 50 ms: the emulator's output stage goes off, it says so, the spring opens the valve."""
+    async with SimBench(seed=1, start_pct=60.0) as bench:
+        bench.demand(60.0)
+        await bench.run_for(0.5)
+        ecu = bench.ecu
+        ecu.tick = lambda now: ecu.port.poll() and None  # type: ignore[method-assign]  # the ECU falls silent
+        t_stop = bench.now
+        await bench.run_for(1.5)
+        t, timeout = bench.trace.signal("Feedback_CommandTimeout")
+        t_flag = float(t[np.argmax(timeout == 1)])
+        assert timeout.max() == 1 and 0.05 <= t_flag - t_stop <= 0.053  # 50 ms, to a period
+        _, applied = bench.trace.window("Truth_AppliedDuty", t_flag + 0.03, bench.now)
+        assert set(applied) == {50.0}  # de-energised: no drive
+        _, y = bench.trace.window("Truth_Position", bench.now - 0.1, bench.now)
+        assert y.max() < 5.0  # the return spring and the exhaust force opened it
