@@ -14,6 +14,7 @@ from types import TracebackType
 import can
 
 from dbc.errors import ConfigError
+from harness.frames import received_copy
 
 
 class Recorder:
@@ -38,18 +39,8 @@ class Recorder:
         if self.keep:
             self.frames.append((msg.timestamp, msg.arbitration_id, bytes(msg.data)))
         if self._writer is not None:
-            out = can.Message(
-                timestamp=msg.timestamp,
-                arbitration_id=msg.arbitration_id,
-                is_extended_id=msg.is_extended_id,
-                is_error_frame=msg.is_error_frame,
-                is_remote_frame=msg.is_remote_frame,
-                dlc=msg.dlc,
-                data=msg.data,
-                channel=self.channel,
-                is_rx=True,
-                check=False,
-            )
+            # a copy on the log's fixed channel name, so the same seed writes the same bytes
+            out = received_copy(msg, self.channel)
             self._writer.on_message_received(out)
 
     def close(self) -> None:
