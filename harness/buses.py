@@ -12,7 +12,9 @@ therefore checked first: the group must be IPv4 in 239.0.0.0/8
 (administratively scoped) and ``ip route get <group>`` must say ``dev lo``
 (a loopback-only network namespace, see docs/realtime.md), and the TTL
 defaults to 0, which Linux delivers to local sockets only.  Real multi-host
-use needs the explicit ``allow_lan_multicast`` override.
+use needs the explicit ``allow_lan_multicast`` override.  The bus is
+:class:`~harness.udpbus.LoopbackUdpMulticastBus`: python-can's, with its
+own echoes dropped at the socket.
 
 Any failure is one :class:`~dbc.errors.BusSetupError` line, no traceback.
 """
@@ -31,6 +33,7 @@ import can
 import can.util
 
 from dbc.errors import BusSetupError
+from harness.udpbus import LoopbackUdpMulticastBus
 
 TEST_GROUP = "239.74.71.1"  # the tests' multicast group (also in .ci/run)
 DEFAULT_PORT = 43113  # python-can's own default: can.logger, can.viewer, cantools monitor join without options
@@ -140,7 +143,10 @@ def open_bus(spec: str | BusSpec | None, *, allow_lan_multicast: bool = False) -
         config.setdefault("fd", False)
     where = f"{config['interface']}:{config.get('channel')}"
     try:
-        bus = can.Bus(**config)
+        if config["interface"] == "udp_multicast":
+            bus: can.BusABC = LoopbackUdpMulticastBus(**{k: v for k, v in config.items() if k != "interface"})
+        else:
+            bus = can.Bus(**config)
     except (can.CanError, OSError, ValueError, TypeError, ImportError) as err:
         hint = ""
         if isinstance(err, OSError) and err.errno == errno.EAFNOSUPPORT:

@@ -143,6 +143,7 @@ def report_of(node: Node, wall_s: float, cpu_s: float) -> NodeReport:
     port = node.port
     rx = port.stats.summary()
     rx["_other"]["overflow"] = port.stats.dropped_overflow
+    rx["_other"]["own_echo"] += getattr(port.bus, "own_dropped", 0)  # dropped at the socket (udp_multicast)
     return NodeReport(
         name=node.name,
         wall_s=wall_s,

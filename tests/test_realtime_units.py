@@ -58,6 +58,7 @@ def test_udp_multicast_refused_unless_routed_via_lo(monkeypatch: pytest.MonkeyPa
             return -1
 
     monkeypatch.setattr(can, "Bus", NoSocket)
+    monkeypatch.setattr(buses, "LoopbackUdpMulticastBus", NoSocket)  # what open_bus builds for udp_multicast
     monkeypatch.setattr(buses, "multicast_route_dev", lambda group: "eth0")
     with pytest.raises(BusSetupError, match="routes via dev eth0, not lo"):
         buses.open_bus(f"udp_multicast:{buses.TEST_GROUP}")
