@@ -213,10 +213,44 @@ async def run_lockstep(clock: Clock, nodes: list[Node], period_s: float, phase_s
     deadlines (counted), it does not burst to catch up.
     """
     t0 = clock.now() + phase_s
+    loop_epoch = getattr(clock, "loop_epoch", None)
+    if loop_epoch is not None:
+        await _run_on_loop_timers(clock, nodes, period_s, t0, loop_epoch)
+        return
     k = 0
     while True:
         await clock.sleep_until(t0 + k * period_s)
         k = _tick_all(nodes, t0, k, period_s, clock.now()) + 1
+
+
+async def _run_on_loop_timers(clock: Clock, nodes: list[Node], period_s: float, t0: float, loop_epoch: float) -> None:
+    """:func:`run_lockstep` from loop timer callbacks, for a clock that is the loop's clock + ``loop_epoch``.
+
+    A periodic task that sleeps costs a future, a timer and a task step per
+    period; a timer callback that re-arms itself costs only the timer, which
+    at 1 kHz is a measurable share of a real-time node's CPU.
+    """
+    loop = asyncio.get_running_loop()
+    done: asyncio.Future[None] = loop.create_future()
+    k = 0
+    handle: asyncio.TimerHandle | None = None
+
+    def fire() -> None:
+        nonlocal k, handle
+        try:
+            k = _tick_all(nodes, t0, k, period_s, clock.now()) + 1
+        except Exception as err:  # ends run_lockstep with the tick's exception
+            if not done.done():
+                done.set_exception(err)
+            return
+        handle = loop.call_at(loop_epoch + t0 + k * period_s, fire)
+
+    handle = loop.call_at(loop_epoch + t0, fire)
+    try:
+        await done
+    finally:
+        if handle is not None:
+            handle.cancel()
 
 
 def _tick_all(nodes: list[Node], t0: float, k: int, period_s: float, now: float) -> int:

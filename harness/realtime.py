@@ -61,6 +61,16 @@ class RealtimeClock:
     def now(self) -> float:
         return time.monotonic() - self.epoch
 
+    @property
+    def loop_epoch(self) -> float | None:
+        """Where this clock's 0 is on the event loop's clock (``time.monotonic()``), None when it spins.
+
+        Periodic drivers (:func:`~harness.node.run_lockstep`) then run their
+        ticks from loop timers instead of sleeping tasks.  With a spin the
+        busy wait has to happen in :meth:`sleep_until`, so they sleep.
+        """
+        return self.epoch if self.spin_s == 0.0 else None
+
     async def sleep_until(self, deadline: float) -> None:
         due = deadline + self.epoch
         delay = due - time.monotonic() - self.spin_s

@@ -137,6 +137,27 @@ async def test_realtime_clock_ticks_on_absolute_deadlines() -> None:
     assert node.loop_stats.percentile(50) < 1e-3
 
 
+class _Failing(_Counter):
+    def tick(self, now: float) -> None:
+        super().tick(now)
+        if len(self.times) == 5:
+            raise RuntimeError("tick 5 failed")
+
+
+@pytest.mark.realtime
+@pytest.mark.asyncio
+@pytest.mark.parametrize("spin_s", [0.0, 1e-4])
+async def test_a_failing_tick_ends_the_driver_with_its_error(spin_s: float) -> None:
+    # without a spin the ticks run from loop timers, with one from a sleeping task
+    clock = RealtimeClock(spin_s)
+    assert (clock.loop_epoch is None) == (spin_s > 0)
+    node = _Failing(clock)
+    with pytest.raises(RuntimeError, match="tick 5 failed"):
+        await asyncio.wait_for(run_lockstep(clock, [node], 0.001), timeout=5.0)
+    assert len(node.times) == 5
+    assert np.all(np.diff(node.times) > 0.0005)  # on the 1 ms deadlines, not in a burst
+
+
 @pytest.mark.realtime
 @pytest.mark.asyncio
 async def test_loop_clock_and_realtime_clock_agree_on_the_wall() -> None:
