@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from dbc.errors import BenchError
+from harness.realtime import DEFAULT_SLICE_S
 
 Handler = Callable[[argparse.Namespace], int]
 COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None], Handler]] = {}
@@ -117,6 +118,13 @@ def _perf_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--rt-priority", type=int, default=0, help="with --realtime: run the nodes SCHED_FIFO at this priority"
     )
+    p.add_argument(
+        "--slice-us",
+        type=float,
+        default=DEFAULT_SLICE_S * 1e6,
+        help=f"with --realtime: the nodes' fair-scheduler slice in us (default {DEFAULT_SLICE_S * 1e6:g}; "
+        "0: the kernel's default)",
+    )
 
 
 @command("perf", "benchmark: real-time factor of the simulated-time bench (--realtime: real-time bench)", _perf_args)
@@ -124,7 +132,9 @@ def _perf(args: argparse.Namespace) -> int:
     if args.realtime:
         from harness.rtperf import print_realtime_perf
 
-        print_realtime_perf(args.seconds, args.bus, args.seed, args.spin_us * 1e-6, args.rt_priority)
+        print_realtime_perf(
+            args.seconds, args.bus, args.seed, args.spin_us * 1e-6, args.rt_priority, slice_s=args.slice_us * 1e-6
+        )
         return 0
     from harness.perf import print_sim_perf
 

@@ -14,7 +14,7 @@ import argparse
 from pathlib import Path
 
 from harness.cli import command
-from harness.realtime import DEFAULT_SPIN_S
+from harness.realtime import DEFAULT_SLICE_S, DEFAULT_SPIN_S
 
 
 def _bus_args(p: argparse.ArgumentParser) -> None:
@@ -54,6 +54,14 @@ def _rt_arg(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help="run SCHED_FIFO at priority N (1..99; needs root): bounded wake-up latency on a busy machine",
     )
+    p.add_argument(
+        "--slice-us",
+        type=float,
+        default=DEFAULT_SLICE_S * 1e6,
+        metavar="US",
+        help=f"without --rt-priority: ask the fair scheduler for this time slice (Linux >= 6.12, no privilege; "
+        f"default {DEFAULT_SLICE_S * 1e6:g} us; 0: the kernel's default)",
+    )
 
 
 def _emulator_args(p: argparse.ArgumentParser) -> None:
@@ -63,12 +71,11 @@ def _emulator_args(p: argparse.ArgumentParser) -> None:
 
 def _serve(build: object, args: argparse.Namespace, script: object = None) -> int:
     from harness.procs import die_with_parent
-    from harness.realtime import run_realtime, set_fifo_priority
+    from harness.realtime import apply_scheduling, run_realtime
     from harness.rtnode import serve_node
 
     die_with_parent()
-    if args.rt_priority:
-        set_fifo_priority(args.rt_priority)
+    sched = apply_scheduling(args.rt_priority, args.slice_us * 1e-6)
     run_realtime(
         lambda: serve_node(
             build,  # type: ignore[arg-type]
@@ -77,6 +84,7 @@ def _serve(build: object, args: argparse.Namespace, script: object = None) -> in
             spin_s=args.spin_us * 1e-6,
             script=script,  # type: ignore[arg-type]
             stats_out=args.stats_out,
+            sched=sched,
         )
     )
     return 0
@@ -148,8 +156,7 @@ def _bench(args: argparse.Namespace) -> int:
     if args.allow_lan_multicast:
         common.append("--allow-lan-multicast")
     unit = ["--actuator", args.actuator] + (["--seed", str(args.seed)] if args.seed is not None else [])
-    if args.rt_priority:
-        unit += ["--rt-priority", str(args.rt_priority)]
+    unit += ["--rt-priority", str(args.rt_priority), "--slice-us", f"{args.slice_us:g}"]
     children = [
         Child("emulator", wgbench_argv("emulator", *common, *unit, *(["--fault-injection"] * args.fault_injection))),
         Child("ecu", wgbench_argv("ecu", *common, *unit)),

@@ -10,8 +10,10 @@ is cut from the default 50 us to 1 us (``prctl(PR_SET_TIMERSLACK)``).
 rest: on an idle machine 100 us brings the p99 to ~0.2 ms for ~3 % more CPU,
 but on a busy one the scheduler then treats the node as CPU-bound (p99 3-4
 ms) and under SCHED_FIFO it was far worse, so the default is 0.  What does
-bound the wake-up latency on a busy machine is SCHED_FIFO
-(:func:`set_fifo_priority`: p99 0.25 ms with both cores loaded).
+bound the wake-up latency on a busy machine is the scheduler: a 0.1 ms
+fair-scheduler slice (:func:`set_fair_slice`, the default, no privilege
+needed) or SCHED_FIFO (:func:`set_fifo_priority`: p99 0.25 ms with both
+cores loaded, needs root).
 
 Nodes use it unchanged (``Node.run()`` / ``run_lockstep``), on absolute
 deadlines: a late tick only delays the tick, the emulator integrates over
@@ -36,6 +38,7 @@ from dbc.errors import ConfigError
 T = TypeVar("T")
 
 DEFAULT_SPIN_S = 0.0
+DEFAULT_SLICE_S = 100e-6  # the shortest slice the kernel grants a fair task
 GRID_S = 0.01  # a multiple of every node period
 TIMER_SLACK_NS = 1000
 _PR_SET_TIMERSLACK = 29
@@ -117,6 +120,68 @@ def set_fifo_priority(priority: int) -> None:
         raise ConfigError("--rt-priority needs root or CAP_SYS_NICE") from None
     except OSError as err:
         raise ConfigError(f"cannot set SCHED_FIFO priority {priority}: {err.strerror}") from err
+
+
+class _SchedAttr(ctypes.Structure):
+    # struct sched_attr, SCHED_ATTR_SIZE_VER0 (include/uapi/linux/sched/types.h)
+    _fields_ = [
+        ("size", ctypes.c_uint32),
+        ("sched_policy", ctypes.c_uint32),
+        ("sched_flags", ctypes.c_uint64),
+        ("sched_nice", ctypes.c_int32),
+        ("sched_priority", ctypes.c_uint32),
+        ("sched_runtime", ctypes.c_uint64),
+        ("sched_deadline", ctypes.c_uint64),
+        ("sched_period", ctypes.c_uint64),
+    ]
+
+
+_SYS_SCHED_SETATTR = {"x86_64": 314, "aarch64": 274}
+_SYS_SCHED_GETATTR = {"x86_64": 315, "aarch64": 275}
+
+
+def set_fair_slice(slice_s: float = DEFAULT_SLICE_S) -> float | None:
+    """Ask the fair scheduler (EEVDF, Linux >= 6.12) for a ``slice_s`` time slice; the slice granted, or None.
+
+    A task with a short slice gets an early virtual deadline, so when its
+    timer fires on a busy machine it preempts the running task instead of
+    waiting for that task's slice (~3 ms) to end.  A node works ~0.1 ms per
+    1 ms tick, well inside 0.1 ms of slice most of the time.  Unlike
+    SCHED_FIFO this needs no privilege and can't starve anything: the node's
+    share of the CPU stays that of any other task.  Older kernels ignore the
+    request (None); the kernel clamps the slice to 0.1..100 ms.
+    """
+    import platform
+
+    machine = platform.machine()
+    if not sys.platform.startswith("linux") or machine not in _SYS_SCHED_SETATTR:
+        return None
+    ns = round(slice_s * 1e9)
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        attr = _SchedAttr(size=ctypes.sizeof(_SchedAttr), sched_policy=os.SCHED_OTHER, sched_runtime=ns)
+        if libc.syscall(_SYS_SCHED_SETATTR[machine], 0, ctypes.byref(attr), 0) != 0:
+            return None
+        got = _SchedAttr()
+        if libc.syscall(_SYS_SCHED_GETATTR[machine], 0, ctypes.byref(got), ctypes.sizeof(got), 0) != 0:
+            return None
+    except (OSError, AttributeError):
+        return None
+    return got.sched_runtime * 1e-9 if got.sched_runtime > 0 else None
+
+
+def apply_scheduling(rt_priority: int = 0, slice_s: float = DEFAULT_SLICE_S) -> str:
+    """Schedule this process for a real-time node; returns what it got, for the node's report.
+
+    ``rt_priority`` > 0: SCHED_FIFO (ConfigError without the privilege);
+    otherwise the fair scheduler with a ``slice_s`` slice where the kernel
+    grants one (``slice_s`` 0: the kernel's default).
+    """
+    if rt_priority:
+        set_fifo_priority(rt_priority)
+        return f"SCHED_FIFO {rt_priority}"
+    granted = set_fair_slice(slice_s) if slice_s > 0.0 else None
+    return "SCHED_OTHER" if granted is None else f"SCHED_OTHER, {granted * 1e3:.3g} ms slice"
 
 
 def new_realtime_loop() -> asyncio.AbstractEventLoop:

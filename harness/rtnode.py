@@ -111,6 +111,7 @@ class NodeReport:
     rx: dict[str, dict[str, int]] = field(default_factory=dict)
     tx: int = 0
     tx_errors: int = 0
+    sched: str = ""  # the scheduling the process got (harness.realtime.apply_scheduling)
 
     @property
     def cpu_pct(self) -> float:
@@ -129,7 +130,8 @@ class NodeReport:
             f"p50 {lp.get('p50_ms', 0):.3f} ms, p99 {lp.get('p99_ms', 0):.3f} ms, max {lp.get('max_ms', 0):.3f} ms, "
             f"late > 1.5 ms {lp.get('late', 0):.0f} ({lp.get('late_pct', 0):.3f} %), "
             f"skipped {lp.get('skipped', 0):.0f}; "
-            f"cpu {self.cpu_pct:.1f} %; tx {self.tx} (errors {self.tx_errors})",
+            f"cpu {self.cpu_pct:.1f} %; tx {self.tx} (errors {self.tx_errors})"
+            + (f"; {self.sched}" if self.sched else ""),
             file=out,
         )
         for name, c in self.rx.items():
@@ -164,6 +166,7 @@ async def serve_node(
     script: Script | None = None,
     stats_out: Path | None = None,
     quiet: bool = False,
+    sched: str = "",
 ) -> NodeReport:
     """Run one node on the bus until SIGINT/SIGTERM (or until ``script`` returns)."""
     loop = asyncio.get_running_loop()
@@ -198,6 +201,7 @@ async def serve_node(
         if helper is not None and not helper.cancelled() and helper.exception() is not None:
             raise helper.exception()  # type: ignore[misc]
         report = report_of(node, time.monotonic() - t0, time.process_time() - c0)
+        report.sched = sched
     finally:
         for sig in signals:
             loop.remove_signal_handler(sig)

@@ -40,7 +40,7 @@ from harness.buses import TEST_GROUP, open_bus
 from harness.hil import TX as HIL_TX
 from harness.hil import HilNode
 from harness.procs import Child, Supervisor, wgbench_argv
-from harness.realtime import DEFAULT_SPIN_S, RealtimeClock, quiet_gc, run_realtime
+from harness.realtime import DEFAULT_SLICE_S, DEFAULT_SPIN_S, RealtimeClock, quiet_gc, run_realtime
 from harness.rtnode import PHASE_S
 
 STEP_S = 0.5
@@ -113,7 +113,13 @@ async def _wait_for(listener_seen: dict[str, bool], names: tuple[str, ...], time
 
 
 async def measure(
-    seconds: float, bus_spec: str, seed: int, spin_s: float, rt_priority: int = 0, warmup_s: float = 1.5
+    seconds: float,
+    bus_spec: str,
+    seed: int,
+    spin_s: float,
+    rt_priority: int = 0,
+    warmup_s: float = 1.5,
+    slice_s: float = DEFAULT_SLICE_S,
 ) -> dict:
     """Run the two-process bench for ``seconds`` after a warm-up; every figure as a dict."""
     codec = default_codec()
@@ -132,8 +138,7 @@ async def measure(
     with tempfile.TemporaryDirectory(prefix="wgbench-perf-") as tmp:
         stats = {name: Path(tmp) / f"{name}.json" for name in ("emulator", "ecu")}
         common = ["--bus", bus_spec, "--seed", str(seed), "--spin-us", f"{spin_s * 1e6:g}"]
-        if rt_priority:
-            common += ["--rt-priority", str(rt_priority)]
+        common += ["--rt-priority", str(rt_priority), "--slice-us", f"{slice_s * 1e6:g}"]
         children = [Child(n, wgbench_argv(n, *common, "--stats-out", str(stats[n]))) for n in ("emulator", "ecu")]
         try:
             async with Supervisor(children, echo=False) as sup:
@@ -192,7 +197,8 @@ def _pct(a: np.ndarray, q: float) -> float:
 
 def format_perf(r: dict) -> str:
     """The figures as text, each next to its target."""
-    sched = f"SCHED_FIFO {r['rt_priority']}" if r["rt_priority"] else "SCHED_OTHER"
+    scheds = {r["reports"][n].get("sched") or "?" for n in ("emulator", "ecu")}
+    sched = " / ".join(sorted(scheds))
     lines = [f"real-time bench: emulator + ECU processes ({sched}) on {r['bus']}, {r['seconds']:.1f} s measured"]
     head = ("process", "ticks", "p50 ms", "p99 ms", "max ms", "late>1.5ms", "cpu %")
     lines.append(f"{head[0]:<10} " + " ".join(f"{h:>{w}}" for h, w in zip(head[1:], (7, 7, 7, 7, 11, 6), strict=True)))
@@ -227,8 +233,13 @@ def format_perf(r: dict) -> str:
 
 
 def print_realtime_perf(
-    seconds: float, bus_spec: str | None, seed: int = 1, spin_s: float = DEFAULT_SPIN_S, rt_priority: int = 0
+    seconds: float,
+    bus_spec: str | None,
+    seed: int = 1,
+    spin_s: float = DEFAULT_SPIN_S,
+    rt_priority: int = 0,
+    slice_s: float = DEFAULT_SLICE_S,
 ) -> None:
     """``wgbench perf --realtime``."""
     spec = bus_spec or f"udp_multicast:{TEST_GROUP}"
-    print(format_perf(run_realtime(lambda: measure(seconds, spec, seed, spin_s, rt_priority))))
+    print(format_perf(run_realtime(lambda: measure(seconds, spec, seed, spin_s, rt_priority, slice_s=slice_s))))

@@ -4,8 +4,12 @@ the real-time clock, physics under late ticks, bus load, profiles, the signal ta
 from __future__ import annotations
 
 import asyncio
+import platform
 import random
+import re
 import selectors
+import subprocess
+import sys
 import time
 
 import can
@@ -166,6 +170,23 @@ async def test_loop_clock_and_realtime_clock_agree_on_the_wall() -> None:
     await clock.sleep_until(t0 + 0.02)
     assert clock.now() - t0 == pytest.approx(time.monotonic() - w0, abs=1e-4)
     assert loop_clock.now() - l0 == pytest.approx(time.monotonic() - w0, abs=2e-3)
+
+
+def _kernel_at_least(major: int, minor: int) -> bool:
+    nums = re.match(r"(\d+)\.(\d+)", platform.release())
+    return sys.platform.startswith("linux") and nums is not None and (int(nums[1]), int(nums[2])) >= (major, minor)
+
+
+@pytest.mark.parametrize(("slice_us", "granted"), [(100, "0.1 ms slice"), (2000, "2 ms slice"), (0, None)])
+def test_fair_scheduler_slice(slice_us: int, granted: str | None) -> None:
+    # in a child process: the scheduling of the test process itself stays as it is
+    code = f"from harness.realtime import apply_scheduling; print(apply_scheduling(0, {slice_us} * 1e-6))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    got = out.stdout.strip()
+    if granted is None or not (_kernel_at_least(6, 12) and platform.machine() in ("x86_64", "aarch64")):
+        assert got == "SCHED_OTHER"  # no slice asked for, or a kernel that has no per-task slice
+    else:
+        assert got == f"SCHED_OTHER, {granted}"
 
 
 def test_clock_refuses_a_silly_spin() -> None:
