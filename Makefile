@@ -12,18 +12,22 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+## setup: the virtualenv, the package, and the mypyc builds of the hot-path modules (dbc/native.py);
+## the build is checked against the sources every time, redone when one changed, and the bench runs
+## in pure Python when it cannot be built
 setup: $(STAMP)
+	$(PY) tools/build_native.py
 
 ## demo: the paper's fig. 14/15 steps on the simulated-time bench (metrics, logs and plots in out/)
-demo: $(STAMP)
+demo: setup
 	$(VENV)/bin/wgbench demo --out out
 
 ## test: the whole test suite
-test: $(STAMP)
+test: setup
 	$(PY) -m pytest
 
 ## bench: benchmarks that print figures
-bench: $(STAMP)
+bench: setup
 	$(VENV)/bin/wgbench perf --seconds 10 --repeat 3
 
 ## bench-realtime: emulator and ECU as processes on udp_multicast in a loopback-only namespace (root)
@@ -38,4 +42,4 @@ lint: $(STAMP)
 	$(VENV)/bin/mypy
 
 clean:
-	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) build out .pytest_cache .mypy_cache .ruff_cache .hypothesis

@@ -1,8 +1,13 @@
 """The bench's CAN contract: ``wastegate.dbc`` and its E2E-protected codec."""
 
-from dbc.codec import DBC_PATH, Codec, Decoded, MessageSpec, Receiver, default_codec
-from dbc.e2e import E2EStatus, SequenceCheck, crc8_j1850, e2e_crc
-from dbc.errors import (
+from dbc import native
+
+# before anything imports a hot-path module: the compiled builds, if they match their source
+native.activate()
+
+from dbc.codec import DBC_PATH, Codec, Decoded, MessageSpec, Receiver, default_codec  # noqa: E402
+from dbc.e2e import E2EStatus, SequenceCheck, crc8_j1850, e2e_crc  # noqa: E402
+from dbc.errors import (  # noqa: E402
     BenchError,
     BenchTimeoutError,
     BusSetupError,

@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from functools import cache
+from importlib import resources
 from pathlib import Path
 from typing import NamedTuple
 
@@ -28,7 +29,8 @@ from dbc.e2e import E2EStatus, SequenceCheck, counter_of, e2e_crc, protect
 from dbc.errors import CodecError, EncodeError, UnknownMessageError
 from dbc.fastpack import FastPacker
 
-DBC_PATH = Path(__file__).with_name("wastegate.dbc")
+# the package's directory rather than this module's file: a compiled build of this module lives elsewhere (dbc.native)
+DBC_PATH = Path(str(resources.files("dbc").joinpath("wastegate.dbc")))
 
 
 class Decoded(NamedTuple):
@@ -197,6 +199,7 @@ class Receiver:
         wanted = names if names is not None else tuple(codec.specs)
         self._seq = {codec.spec(n).frame_id: SequenceCheck(max_delta) for n in wanted}
         self._rx = {codec.spec(n).frame_id: (codec.spec(n), self._seq[codec.spec(n).frame_id]) for n in wanted}
+        self.frame_ids: frozenset[int] = frozenset(self._seq)  # the IDs this receiver listens to
 
     def accepts(self, frame_id: int) -> bool:
         """Whether this receiver listens to ``frame_id``."""

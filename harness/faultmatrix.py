@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -296,9 +297,11 @@ def judge(case: FaultCase, trace: Trace, safe_duty_pct: float) -> FaultResult:
     return FaultResult(case, injected, detected, safe, opened, checks)
 
 
-async def run_case_async(case: FaultCase, seed: int = 1) -> FaultResult:
-    """Run one case on a new bench in the running simulated-time loop."""
-    async with SimBench(seed=seed, actuator=case.actuator, start_pct=60.0, fault_injection=True) as bench:
+async def run_case_async(case: FaultCase, seed: int = 1, record: Path | str | None = None) -> FaultResult:
+    """Run one case on a new bench in the running simulated-time loop (``record``: log every frame there)."""
+    async with SimBench(
+        seed=seed, actuator=case.actuator, start_pct=60.0, fault_injection=True, record=record
+    ) as bench:
         bench.demand(60.0)
         await bench.run_for(T_INJECT_S)
         bench.hil.inject(int(case.fault), mode=int(case.mode), param=case.param)
@@ -308,9 +311,9 @@ async def run_case_async(case: FaultCase, seed: int = 1) -> FaultResult:
         return judge(case, bench.trace, bench.ecu.app.safe_open_duty_pct)
 
 
-def run_case(case: FaultCase, seed: int = 1) -> FaultResult:
+def run_case(case: FaultCase, seed: int = 1, record: Path | str | None = None) -> FaultResult:
     """Run one case to completion in simulated time."""
-    return run_in_sim_time(lambda: run_case_async(case, seed))
+    return run_in_sim_time(lambda: run_case_async(case, seed, record))
 
 
 def _ms(t: float, ref: float) -> str:

@@ -23,11 +23,12 @@ from __future__ import annotations
 import itertools
 import random
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import can
 
-from dbc.codec import Codec, Decoded, default_codec
+from dbc.codec import Codec, Decoded, Receiver, default_codec
 from dbc.e2e import E2EStatus, e2e_crc
 from ecu.node import EcuNode
 from emulator.node import EmulatorNode
@@ -93,20 +94,17 @@ class _Bench:
         """Record what the node sends, and flag accepted frames that nobody sent."""
         port = node.port
         send_frame = port.send_frame
-        decode = port.receiver.decode
 
         def sending(fid: int, data: bytes, now: float) -> can.Message:
             self.sent.add((fid, bytes(data)))
             return send_frame(fid, data, now)
 
-        def receiving(fid: int, data: bytes | bytearray) -> Decoded:
-            decoded = decode(fid, data)
-            if decoded.status is E2EStatus.OK and (fid, bytes(data)) not in self.sent:
+        def accepted(fid: int, data: bytes | bytearray) -> None:
+            if (fid, bytes(data)) not in self.sent:
                 self.foreign.append((node.name, fid, bytes(data)))
-            return decoded
 
         port.send_frame = sending  # type: ignore[method-assign]
-        port.receiver.decode = receiving  # type: ignore[method-assign,assignment]
+        port.receiver = _WatchedReceiver(port.receiver, accepted)  # type: ignore[assignment]
 
     def tick(self) -> None:
         t = self.k * 0.001
@@ -122,6 +120,22 @@ class _Bench:
     def close(self) -> None:
         for bus in self.buses:
             bus.shutdown()
+
+
+class _WatchedReceiver:
+    """A node's receiver that reports every frame it accepts (a compiled Receiver's methods cannot be replaced)."""
+
+    def __init__(self, inner: Receiver, on_accept: Callable[[int, bytes | bytearray], None]) -> None:
+        self.inner = inner
+        self.frame_ids = inner.frame_ids
+        self.accepts = inner.accepts
+        self._on_accept = on_accept
+
+    def decode(self, fid: int, data: bytes | bytearray) -> Decoded:
+        decoded = self.inner.decode(fid, data)
+        if decoded.status is E2EStatus.OK:
+            self._on_accept(fid, data)
+        return decoded
 
 
 def _random_frame(rng: random.Random, codec: Codec, specs: list, must_reject: bool) -> tuple[str, can.Message]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import statistics
 import time
 
+from dbc import native
 from dbc.codec import default_codec
 from harness.sim import SimBench, run_in_sim_time
 
@@ -40,6 +41,7 @@ def print_sim_perf(seconds: float, repeat: int, interface: str) -> None:
         walls.append(wall)
     best, median = min(walls), statistics.median(walls)
     print(f"simulated-time bench, {seconds:g} s of bench time, interface {interface}, {len(walls)} run(s)")
+    print(f"hot-path modules: {native.status()}")
     print(f"frames on the bus per run: {frames} ({frames / seconds:.0f} per bench second)")
     print(f"wall time: best {best:.3f} s, median {median:.3f} s")
     print(f"real-time factor: best {seconds / best:.1f}x, median {seconds / median:.1f}x")

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -124,6 +124,8 @@ class RxStats:
 
     def summary(self) -> dict[str, dict[str, int]]:
         """Plain-dict view for printing."""
-        out: dict[str, dict[str, int]] = {name: dict(vars(c)) for name, c in sorted(self.per_message.items())}
+        out: dict[str, dict[str, int]] = {
+            name: {f.name: getattr(c, f.name) for f in fields(c)} for name, c in sorted(self.per_message.items())
+        }
         out["_other"] = {"unknown_id": self.unknown_id, "malformed": self.malformed, "own_echo": self.own_echo}
         return out

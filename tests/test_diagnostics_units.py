@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import random
+from dataclasses import fields
 
 import pytest
 
@@ -166,7 +167,7 @@ def test_sample_values_matches_sample(actuator: str, seed: int) -> None:
         for _ in range(rng.choice([1, 5, 20, 60, 400])):
             t = k * 1e-3
             k += 1
-            assert fast.sample_values(t, *vars(x).values()) is ref.sample(t, x)
+            assert fast.sample_values(t, *[getattr(x, f.name) for f in fields(x)]) is ref.sample(t, x)
             assert [d.id for d in fast.changed] == [d.id for d in ref.changed]
             fast.changed.clear()
             ref.changed.clear()

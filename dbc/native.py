@@ -1,0 +1,169 @@
+"""Compiled (mypyc) builds of the pure hot-path modules, used only while they match their source.
+
+``tools/build_native.py`` (run by ``make setup``) compiles :data:`MODULES`
+with mypyc into ``build/native/`` and records there the SHA-256 of each
+module's source and the interpreter's extension suffix.  :func:`activate`
+(called first thing by ``dbc/__init__.py``, so before any of these modules
+is imported) installs an import finder that serves those extension modules
+instead of the ``.py`` files -- all of them or none: if any source differs
+from what was compiled, or the interpreter does not match, or
+``WGBENCH_PURE=1`` is set, every module stays pure Python and
+:func:`status` says why.  The Python source is the reference; the tests run
+the same scenarios both ways and require identical logs.
+
+This module imports nothing of the bench, so the build script can load it
+on its own.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.abc
+import importlib.machinery
+import importlib.util
+import json
+import os
+import sys
+import sysconfig
+from collections.abc import Sequence
+from pathlib import Path
+from types import ModuleType
+
+# pure, clock-free modules of the 1 kHz / 10 kHz paths; one mypyc group
+MODULES: tuple[str, ...] = (
+    "dbc.e2e",
+    "dbc.codec",
+    "emulator.valve",
+    "emulator.electric",
+    "emulator.vacuum",
+    "emulator.sensor",
+    "emulator.engine",
+    "ecu.observer",
+    "ecu.softlanding",
+    "ecu.electric",
+    "ecu.pulsation",
+    "ecu.autofind",
+    "ecu.lambda_pi",
+    "ecu.direction_aware",
+    "ecu.diagnostics",
+    "ecu.monitors",
+    "ecu.app",
+    "harness.stats",
+)
+GROUP = "wgbench_native"  # mypyc's shared library: wgbench_native__mypyc
+ROOT = Path(__file__).resolve().parent.parent
+NATIVE_DIR = ROOT / "build" / "native"
+MANIFEST = "manifest.json"
+PURE_ENV = "WGBENCH_PURE"
+
+
+def source_path(module: str, root: Path = ROOT) -> Path:
+    """The ``.py`` file of ``module`` under ``root``."""
+    return root.joinpath(*module.split(".")).with_suffix(".py")
+
+
+def source_hash(path: Path) -> str:
+    """SHA-256 of a source file's bytes."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def ext_suffix() -> str:
+    """This interpreter's extension-module suffix (e.g. ``.cpython-311-x86_64-linux-gnu.so``)."""
+    return str(sysconfig.get_config_var("EXT_SUFFIX"))
+
+
+def extension_path(module: str, native_dir: Path) -> Path:
+    """Where the build puts the extension module of ``module``."""
+    return native_dir.joinpath(*module.split(".")).with_name(module.rsplit(".", 1)[-1] + ext_suffix())
+
+
+def check(native_dir: Path = NATIVE_DIR, root: Path = ROOT, modules: Sequence[str] = MODULES) -> tuple[bool, str]:
+    """Whether the build in ``native_dir`` may be used; (usable, why not / what it is)."""
+    manifest_path = native_dir / MANIFEST
+    if not manifest_path.is_file():
+        reason = "not built"
+        error = native_dir / "build-error.txt"
+        if error.is_file():
+            lines = error.read_text(errors="replace").strip().splitlines()
+            reason = f"the build failed ({lines[-1] if lines else 'no message'})"
+        return False, f"{reason}; `make setup` builds them"
+    try:
+        manifest = json.loads(manifest_path.read_text())
+        built: dict[str, str] = dict(manifest["modules"])
+        suffix = str(manifest["ext_suffix"])
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        return False, f"unreadable {manifest_path.name} ({err}); `make setup` rebuilds them"
+    if suffix != ext_suffix():
+        return False, f"built for another interpreter ({suffix}); `make setup` rebuilds them"
+    if set(built) != set(modules):
+        return False, "built for another module list; `make setup` rebuilds them"
+    for module in modules:
+        src = source_path(module, root)
+        if not src.is_file() or source_hash(src) != built[module]:
+            return False, f"stale: {src.relative_to(root)} changed since the build; `make setup` rebuilds them"
+        if not extension_path(module, native_dir).is_file():
+            return False, f"incomplete build (no extension for {module}); `make setup` rebuilds them"
+    return True, "compiled with mypyc"
+
+
+class _NativeFinder(importlib.abc.MetaPathFinder):
+    """Serves the checked extension modules (and their shared library) by full name."""
+
+    def __init__(self, paths: dict[str, Path]) -> None:
+        self.paths = paths
+
+    def find_spec(
+        self, fullname: str, path: Sequence[str] | None, target: ModuleType | None = None
+    ) -> importlib.machinery.ModuleSpec | None:
+        file = self.paths.get(fullname)
+        if file is None:
+            return None
+        return importlib.util.spec_from_file_location(fullname, file)
+
+
+_state: dict[str, object] = {}
+
+
+def activate(native_dir: Path = NATIVE_DIR) -> bool:
+    """Use the compiled modules if they match their source; idempotent.  True when in use."""
+    if "active" in _state:
+        return bool(_state["active"])
+    if os.environ.get(PURE_ENV, "") not in ("", "0"):
+        ok, why = False, f"{PURE_ENV} is set"
+    else:
+        ok, why = check(native_dir)
+    already = [m for m in MODULES if m in sys.modules]
+    if ok and already:  # imported as pure Python before this call: mixing the two is not allowed
+        ok, why = False, f"{already[0]} was imported before the compiled modules were enabled"
+    if ok:
+        paths = {m: extension_path(m, native_dir) for m in MODULES}
+        paths[f"{GROUP}__mypyc"] = native_dir / f"{GROUP}__mypyc{ext_suffix()}"
+        finder = _NativeFinder(paths)
+        sys.meta_path.insert(0, finder)
+        try:  # the shared library holds all the compiled code: it must load, or none of it is used
+            importlib.import_module(f"{GROUP}__mypyc")
+        except ImportError as err:
+            sys.meta_path.remove(finder)
+            ok, why = False, f"the build does not load ({err}); `make setup` rebuilds them"
+    _state["active"], _state["why"] = ok, why
+    return ok
+
+
+def status() -> str:
+    """One line: whether the hot-path modules run compiled or pure Python, and why."""
+    if "active" not in _state:
+        activate()
+    if _state["active"]:
+        return f"compiled (mypyc): {', '.join(MODULES)}"
+    return f"pure Python ({_state['why']})"
+
+
+def compiled_modules() -> list[str]:
+    """The modules of :data:`MODULES` that are loaded from an extension module right now."""
+    out = []
+    for name in MODULES:
+        module = sys.modules.get(name)
+        file = getattr(module, "__file__", None) or ""
+        if file.endswith(ext_suffix()):
+            out.append(name)
+    return out

@@ -1,0 +1,133 @@
+"""The compiled (mypyc) hot-path modules against their pure-Python source, and the guard against stale builds.
+
+The pure source is the reference: the same scenarios and fault cases run
+once with ``WGBENCH_PURE=1`` and once compiled, each in its own process,
+and must record the same logs byte for byte.  Where the compiled build is
+not usable (not built, the build failed, stale) the comparison skips and
+says why; ``make test`` builds it first.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from dbc import native
+
+SCENARIOS = ("fig14", "fig16", "fig11", "fig13", "pulsation-ramp", "fig17-da", "fig18-l0.8")
+
+CHILD = """
+import json, sys
+from pathlib import Path
+from dbc import native
+from harness.faultmatrix import CASES, run_case
+from harness.scenarios import run_scenario
+out = Path(sys.argv[1])
+for name in sys.argv[2].split(","):
+    run_scenario(name, seed=3, record=out / f"{name}.log")
+for i, case in enumerate(CASES):
+    run_case(case, seed=2, record=out / f"fault{i:02d}.log")
+print(json.dumps(native.compiled_modules()))
+"""
+
+
+def _run_child(out: Path, pure: bool) -> list[str]:
+    out.mkdir()
+    env = {k: v for k, v in os.environ.items() if k != native.PURE_ENV}
+    if pure:
+        env[native.PURE_ENV] = "1"
+    proc = subprocess.run(
+        [sys.executable, "-c", CHILD, str(out), ",".join(SCENARIOS)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    compiled: list[str] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return compiled
+
+
+def test_compiled_and_pure_record_identical_logs(tmp_path: Path) -> None:
+    usable, why = native.check()
+    if not usable:
+        pytest.skip(f"compiled modules {why}")
+    compiled = _run_child(tmp_path / "compiled", pure=False)
+    pure = _run_child(tmp_path / "pure", pure=True)
+    assert compiled == list(native.MODULES)  # every listed module really ran compiled ...
+    assert pure == []  # ... and none did under WGBENCH_PURE
+    names = sorted(p.name for p in (tmp_path / "pure").iterdir())
+    assert names == sorted(p.name for p in (tmp_path / "compiled").iterdir())
+    assert len(names) == len(SCENARIOS) + 17  # every scenario and every fault case left a log
+    for name in names:
+        a = (tmp_path / "pure" / name).read_bytes()
+        b = (tmp_path / "compiled" / name).read_bytes()
+        assert len(a) > 10_000, name
+        assert a == b, f"{name}: compiled and pure logs differ"
+
+
+def _fake_build(tmp_path: Path) -> tuple[Path, Path, tuple[str, ...]]:
+    """A source tree with one module and a "build" of it (an empty file in the extension's place)."""
+    root = tmp_path / "src"
+    (root / "pkg").mkdir(parents=True)
+    (root / "pkg" / "mod.py").write_text("X = 1\n")
+    out = tmp_path / "native"
+    ext = native.extension_path("pkg.mod", out)
+    ext.parent.mkdir(parents=True)
+    ext.write_bytes(b"")
+    manifest = {
+        "ext_suffix": native.ext_suffix(),
+        "modules": {"pkg.mod": hashlib.sha256(b"X = 1\n").hexdigest()},
+    }
+    (out / native.MANIFEST).write_text(json.dumps(manifest))
+    return root, out, ("pkg.mod",)
+
+
+def test_a_build_that_matches_its_source_is_usable(tmp_path: Path) -> None:
+    root, out, modules = _fake_build(tmp_path)
+    assert native.check(out, root, modules) == (True, "compiled with mypyc")
+
+
+def test_an_edited_source_makes_the_build_unusable(tmp_path: Path) -> None:
+    root, out, modules = _fake_build(tmp_path)
+    (root / "pkg" / "mod.py").write_text("X = 2\n")
+    usable, why = native.check(out, root, modules)
+    assert not usable
+    assert "stale" in why and "mod.py" in why
+
+
+def test_another_interpreter_module_list_or_missing_extension_is_refused(tmp_path: Path) -> None:
+    root, out, modules = _fake_build(tmp_path)
+    assert native.check(out, root, ("pkg.mod", "pkg.other"))[0] is False
+    native.extension_path("pkg.mod", out).unlink()
+    usable, why = native.check(out, root, modules)
+    assert not usable and why.startswith("incomplete build (no extension for pkg.mod)")
+    manifest = json.loads((out / native.MANIFEST).read_text())
+    manifest["ext_suffix"] = ".cpython-20-other.so"
+    (out / native.MANIFEST).write_text(json.dumps(manifest))
+    usable, why = native.check(out, root, modules)
+    assert not usable and "another interpreter" in why
+
+
+def test_no_build_or_a_failed_build_is_reported(tmp_path: Path) -> None:
+    out = tmp_path / "native"
+    assert native.check(out, tmp_path, ("pkg.mod",)) == (False, "not built; `make setup` builds them")
+    out.mkdir()
+    (out / "build-error.txt").write_text("Traceback ...\nCompileError: gcc failed\n")
+    usable, why = native.check(out, tmp_path, ("pkg.mod",))
+    assert not usable and "the build failed (CompileError: gcc failed)" in why
+
+
+def test_status_names_what_this_process_runs() -> None:
+    line = native.status()
+    if native.compiled_modules():
+        assert line.startswith("compiled (mypyc): ") and "emulator.electric" in line
+    else:
+        assert line.startswith("pure Python (")
