@@ -130,13 +130,18 @@ class Codec:
         ``values`` must hold every application signal (not the CRC or the
         counter).  Returns ``(frame_id, payload)``.
         """
+        frame_id, payload = self.encode_payload(name, values, counter)
+        return frame_id, bytes(payload)
+
+    def encode_payload(self, name: str, values: Mapping[str, float], counter: int) -> tuple[int, bytearray]:
+        """:meth:`encode` without its final copy: the payload is a new bytearray that the caller owns."""
         spec = self.specs.get(name) or self.spec(name)
         if spec.packer is not None:
             payload = spec.packer.encode(values, counter)
         else:
             payload = self._encode_reference(spec, values, counter)
         protect(spec.data_id, payload, counter)
-        return spec.frame_id, bytes(payload)
+        return spec.frame_id, payload
 
     def _encode_reference(self, spec: MessageSpec, values: Mapping[str, float], counter: int) -> bytearray:
         name = spec.name

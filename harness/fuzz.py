@@ -95,7 +95,7 @@ class _Bench:
         port = node.port
         send_frame = port.send_frame
 
-        def sending(fid: int, data: bytes, now: float) -> can.Message:
+        def sending(fid: int, data: bytes | bytearray, now: float) -> can.Message:
             self.sent.add((fid, bytes(data)))
             return send_frame(fid, data, now)
 

@@ -64,7 +64,8 @@ class BusPort:
         out: list[Decoded] = []
         recv = self.bus.recv
         decode = self.receiver.decode
-        accepts = self.receiver.accepts
+        wanted = self.receiver.frame_ids
+        known = self.codec.by_id
         own = self._own_ids
         stats = self.stats
         counters = stats.per_message
@@ -87,8 +88,8 @@ class BusPort:
             if fid in own:
                 stats.own_echo += 1
                 continue
-            if not accepts(fid):
-                if fid not in self.codec.by_id:
+            if fid not in wanted:
+                if fid not in known:
                     stats.unknown_id += 1
                 continue  # a known frame for somebody else
             decoded = decode(fid, msg.data)
@@ -107,7 +108,10 @@ class BusPort:
 
     def send(self, name: str, values: Mapping[str, float], now: float) -> can.Message:
         """Encode ``name`` with the next alive counter and put it on the bus."""
-        fid, data = self.encode_next(name, values)
+        counter = self._counters[name]
+        self._counters[name] = (counter + 1) & 0x0F
+        # the payload goes into the frame as it is: the encoder made it for this frame alone
+        fid, data = self.codec.encode_payload(name, values, counter)
         return self.send_frame(fid, data, now)
 
     def encode_next(self, name: str, values: Mapping[str, float]) -> tuple[int, bytes]:
@@ -116,7 +120,7 @@ class BusPort:
         self._counters[name] = (counter + 1) & 0x0F
         return self.codec.encode(name, values, counter)
 
-    def send_frame(self, fid: int, data: bytes, now: float) -> can.Message:
+    def send_frame(self, fid: int, data: bytes | bytearray, now: float) -> can.Message:
         """Put one raw frame on the bus (counted; a bus error is counted, not raised)."""
         msg = tx_frame(now, fid, data)
         try:
