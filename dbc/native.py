@@ -49,6 +49,7 @@ MODULES: tuple[str, ...] = (
     "ecu.monitors",
     "ecu.app",
     "harness.stats",
+    "harness.frames",
 )
 GROUP = "wgbench_native"  # mypyc's shared library: wgbench_native__mypyc
 ROOT = Path(__file__).resolve().parent.parent
