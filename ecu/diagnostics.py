@@ -194,17 +194,21 @@ class E2EStateMachine:
         self.min_ok_init, self.max_error_init = min_ok_init, max_error_init
         self.min_ok_valid, self.max_error_valid = min_ok_valid, max_error_valid
         self._hist: list[bool] = []
+        self._oks = 0  # True entries in _hist, kept as it changes
         self.state = E2EState.NODATA
 
     def check(self, ok: bool) -> E2EState:
         """Account one check and return the new state."""
         if self.state is E2EState.NODATA and not ok:
             return self.state
-        self._hist.append(ok)
-        if len(self._hist) > self.window:
-            del self._hist[0]
-        oks = sum(self._hist)
-        errors = len(self._hist) - oks
+        hist = self._hist
+        hist.append(ok)
+        if ok:
+            self._oks += 1
+        if len(hist) > self.window and hist.pop(0):
+            self._oks -= 1
+        oks = self._oks
+        errors = len(hist) - oks
         if self.state in (E2EState.NODATA, E2EState.INIT):
             if errors > self.max_error_init:
                 self.state = E2EState.INVALID
@@ -212,7 +216,7 @@ class E2EStateMachine:
                 self.state = E2EState.VALID
             else:
                 self.state = E2EState.INIT
-        elif errors <= self.max_error_valid and (oks >= self.min_ok_valid or len(self._hist) < self.window):
+        elif errors <= self.max_error_valid and (oks >= self.min_ok_valid or len(hist) < self.window):
             self.state = E2EState.VALID  # the OK quota applies once the window has filled
         else:
             self.state = E2EState.INVALID

@@ -79,6 +79,49 @@ def test_e2e_state_machine_never_leaves_valid_on_a_clean_stream() -> None:
     assert set(states[2:]) == {E2EState.VALID}
 
 
+def _e2e_reference(
+    checks: list[bool], window: int, min_ok_init: int, max_error_init: int, min_ok_valid: int, max_error_valid: int
+) -> list[E2EState]:
+    """The state machine's definition, counting the whole window at every check."""
+    hist: list[bool] = []
+    state = E2EState.NODATA
+    out = []
+    for ok in checks:
+        if state is not E2EState.NODATA or ok:
+            hist = [*hist, ok][-window:]
+            oks, errors = sum(hist), len(hist) - sum(hist)
+            if state in (E2EState.NODATA, E2EState.INIT):
+                state = (
+                    E2EState.INVALID
+                    if errors > max_error_init
+                    else E2EState.VALID
+                    if oks >= min_ok_init
+                    else E2EState.INIT
+                )
+            elif errors <= max_error_valid and (oks >= min_ok_valid or len(hist) < window):
+                state = E2EState.VALID
+            else:
+                state = E2EState.INVALID
+        out.append(state)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_e2e_state_machine_agrees_with_counting_the_window(seed: int) -> None:
+    rng = random.Random(seed)
+    window = rng.choice([1, 2, 5, 10, 16])
+    limits = (
+        min(rng.randrange(1, 6), window),
+        rng.randrange(0, 3),
+        rng.randrange(1, window + 1),
+        rng.randrange(0, window),
+    )
+    error_rate = rng.choice([0.0, 0.05, 0.2, 0.5, 0.9])
+    checks = [rng.random() >= error_rate for _ in range(2000)]
+    sm = E2EStateMachine(window, *limits)
+    assert [sm.check(ok) for ok in checks] == _e2e_reference(checks, window, *limits)
+
+
 def _inputs(**kw: object) -> Inputs:
     base = dict(
         voltage_v=2.5,
