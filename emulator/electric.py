@@ -185,7 +185,7 @@ class ElectricActuator(ValveTravel):
             self._slow_update(elapsed)
 
     def _integrate(self, span_s: float) -> None:
-        p = self.p
+        p: ElectricParams = self.p  # typed (the mixin's is Any): compiled, native field reads
         n = max(1, math.ceil(span_s / p.dt_internal_s - 1e-9))
         dt = span_s / n
         b_gain = dt * p.K_motor / p.T_motor  # speed gain per substep
@@ -272,7 +272,7 @@ class ElectricActuator(ValveTravel):
     def _slow_update(self, dt_s: float) -> None:
         # motor current from the H-bridge voltage minus back-EMF; winding
         # temperature as a first-order thermal mass (only for diagnostics)
-        p = self.p
+        p: ElectricParams = self.p
         if not self.energised or self.motor_open:
             self.current_a = 0.0
         else:

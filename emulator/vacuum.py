@@ -199,7 +199,7 @@ class VacuumActuator(ValveTravel):
     def _rest(self, load_pct: float) -> None:
         # in equilibrium at theta under this load: the pressure that holds it
         # and the EPC duty that produces that pressure
-        p = self.p
+        p: VacuumParams = self.p  # typed (the mixin's is Any): compiled, native field reads
         closure = (self.theta - self.theta_open) / (self.theta_closed - self.theta_open)
         f_exh = load_pct / 100.0 * (p.exhaust_open_kpa + (p.exhaust_closed_kpa - p.exhaust_open_kpa) * closure)
         dp = (self.theta_closed - self.theta) * p.span_kpa / 100.0 + p.preload_kpa - f_exh
@@ -246,7 +246,7 @@ class VacuumActuator(ValveTravel):
         self.duty_pct = duty_pct
 
     def _integrate(self, span_s: float) -> None:
-        p = self.p
+        p: VacuumParams = self.p
         n = max(1, math.ceil(span_s / p.dt_internal_s - 1e-9))
         dt = span_s / n
         # the solenoid's mean force follows the PWM with a lag (exact over the
@@ -341,7 +341,7 @@ class VacuumActuator(ValveTravel):
             self.seat_force_n = 0.0
 
     def _slow_update(self, dt_s: float) -> None:
-        p = self.p
+        p: VacuumParams = self.p
         # camshaft pump towards its base vacuum; a leak lets ambient air in
         # in proportion to the pressure difference across it
         # (linear in the tank pressure: stepped exactly, whatever dt_s)
