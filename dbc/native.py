@@ -50,6 +50,7 @@ MODULES: tuple[str, ...] = (
     "ecu.app",
     "harness.stats",
     "harness.frames",
+    "harness.rx",
 )
 GROUP = "wgbench_native"  # mypyc's shared library: wgbench_native__mypyc
 ROOT = Path(__file__).resolve().parent.parent

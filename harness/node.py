@@ -23,6 +23,7 @@ from dbc.codec import Codec, Decoded, Receiver
 from dbc.e2e import E2EStatus
 from harness.clock import Clock, SimEventLoop
 from harness.frames import tx_frame
+from harness.rx import drain
 from harness.stats import LoopStats, RxStats
 
 
@@ -61,50 +62,17 @@ class BusPort:
         Returns the decoded frames whose E2E status is OK; everything else is
         counted in :attr:`stats` and dropped.
         """
-        out: list[Decoded] = []
-        recv = self.bus.recv
-        decode = self.receiver.decode
-        wanted = self.receiver.frame_ids
-        known = self.codec.by_id
-        own = self._own_ids
-        stats = self.stats
-        counters = stats.per_message
-        tap = self.tap
-        ok = E2EStatus.OK
-        for _ in range(self.max_rx_per_poll):
-            try:
-                msg = recv(0.0)
-            except can.CanError:
-                stats.malformed += 1
-                continue
-            if msg is None:
-                return out
-            if tap is not None:
-                tap(msg)
-            if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
-                stats.malformed += 1
-                continue
-            fid = msg.arbitration_id
-            if fid in own:
-                stats.own_echo += 1
-                continue
-            if fid not in wanted:
-                if fid not in known:
-                    stats.unknown_id += 1
-                continue  # a known frame for somebody else
-            decoded = decode(fid, msg.data)
-            status = decoded.status
-            self.last_status[decoded.name] = status  # type: ignore[index]
-            if status is ok:
-                c = counters[decoded.name]  # type: ignore[index]
-                c.ok += 1
-                if decoded.lost:
-                    c.lost += decoded.lost
-                out.append(decoded)
-            else:
-                counters[decoded.name].count(status, 0)  # type: ignore[index]
-        stats.dropped_overflow += 1  # more waiting than one poll takes: the rest stays queued
-        return out
+        # the loop is harness.rx.drain, compiled with the hot-path modules (dbc.native)
+        return drain(
+            self.bus,
+            self.receiver,
+            self._own_ids,
+            self.codec.by_id,
+            self.stats,
+            self.last_status,
+            self.tap,
+            self.max_rx_per_poll,
+        )
 
     def send(self, name: str, values: Mapping[str, float], now: float) -> can.Message:
         """Encode ``name`` with the next alive counter and put it on the bus."""
