@@ -112,7 +112,13 @@ def _perf_args(p: argparse.ArgumentParser) -> None:
         help="instead: emulator and ECU as processes on a real bus (udp_multicast on lo unless --bus), "
         "--seconds of wall time; prints lateness, CPU, lost frames, command->feedback latency",
     )
-    p.add_argument("--bus", help="with --realtime: python-can bus (default udp_multicast:239.74.71.1)")
+    p.add_argument(
+        "--floor",
+        action="store_true",
+        help="instead: what a 1 kHz node costs on --bus before it computes anything (wake-up, one frame "
+        "sent, a poll), --seconds per stage",
+    )
+    p.add_argument("--bus", help="with --realtime/--floor: python-can bus (default udp_multicast:239.74.71.1)")
     p.add_argument("--seed", type=int, default=1, help="with --realtime: unit serial (default 1)")
     p.add_argument("--spin-us", type=float, default=0.0, help="with --realtime: nodes' busy-wait per tick (us)")
     p.add_argument(
@@ -129,6 +135,11 @@ def _perf_args(p: argparse.ArgumentParser) -> None:
 
 @command("perf", "benchmark: real-time factor of the simulated-time bench (--realtime: real-time bench)", _perf_args)
 def _perf(args: argparse.Namespace) -> int:
+    if args.floor:
+        from harness.rtfloor import print_floor
+
+        print_floor(args.seconds, args.bus, args.rt_priority, slice_s=args.slice_us * 1e-6)
+        return 0
     if args.realtime:
         from harness.rtperf import print_realtime_perf
 

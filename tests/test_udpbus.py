@@ -22,6 +22,7 @@ from dbc.codec import default_codec
 from dbc.errors import BusSetupError
 from harness import buses
 from harness.node import BusPort
+from harness.rtfloor import STAGES, measure_floor
 from harness.udpbus import SENT_MEMORY, LoopbackUdpMulticastBus
 
 _ports = itertools.count(43500)
@@ -178,3 +179,18 @@ def test_open_bus_builds_it_for_udp_multicast(port: int, opened: list[can.BusABC
     opened.append(bus)
     assert isinstance(bus, LoopbackUdpMulticastBus)
     assert buses.rcvbuf_bytes(bus) >= buses.RCVBUF_BYTES
+
+
+@pytest.mark.realtime
+@pytest.mark.asyncio
+async def test_the_floor_benchmark_runs_each_stage(port: int) -> None:
+    stages = await measure_floor(0.3, f"udp_multicast:{buses.TEST_GROUP},port={port}")
+    assert list(stages) == list(STAGES)
+    wake, send, poll = (stages[s] for s in STAGES)
+    for st in stages.values():
+        assert 150 <= st.ticks <= 310  # gross: 0.3 s of 1 ms ticks on a busy machine
+        assert 0.0 < st.cpu_pct <= 100.0
+    assert wake.sent == 0 and wake.polled_own_echoes == 0
+    assert abs(send.sent - send.ticks) <= 1 and send.polled_own_echoes == 0
+    assert abs(poll.sent - poll.ticks) <= 1
+    assert abs(poll.polled_own_echoes - poll.sent) <= 2  # every own frame came back and was dropped
