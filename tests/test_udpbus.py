@@ -10,6 +10,7 @@ import itertools
 import os
 import random
 import socket
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -53,6 +54,17 @@ def _open(opened: list[can.BusABC], cls: type[UdpMulticastBus], port: int) -> Ud
     return bus
 
 
+@pytest.fixture(params=[True, False], ids=["kernel-filter", "by-bytes"])
+def fast_bus(request: pytest.FixtureRequest, port: int, opened: list[can.BusABC]) -> LoopbackUdpMulticastBus:
+    """The bench's bus, dropping its own echoes in the kernel (Linux) or by their bytes."""
+    bus = LoopbackUdpMulticastBus(buses.TEST_GROUP, port=port, hop_limit=0, fd=False, kernel_filter=request.param)
+    opened.append(bus)
+    if request.param and sys.platform.startswith("linux"):
+        assert bus.kernel_filter
+    assert bus.kernel_filter <= request.param
+    return bus
+
+
 def _frames(n: int, seed: int) -> list[can.Message]:
     rng = random.Random(seed)
     return [
@@ -74,28 +86,31 @@ def _drain(bus: can.BusABC, settle_s: float = 0.05) -> list[can.Message]:
     return out
 
 
-def _same(a: can.Message, b: can.Message) -> bool:
-    return a.equals(b, timestamp_delta=None) and abs(a.timestamp - b.timestamp) < 0.05
-
-
-def test_receives_what_python_cans_bus_receives(port: int, opened: list[can.BusABC]) -> None:
+def test_receives_what_python_cans_bus_receives(
+    port: int, opened: list[can.BusABC], fast_bus: LoopbackUdpMulticastBus
+) -> None:
     sender = _open(opened, UdpMulticastBus, port)
     reference = _open(opened, UdpMulticastBus, port)
-    fast = _open(opened, LoopbackUdpMulticastBus, port)
+    fast = fast_bus
     frames = _frames(200, seed=1)
+    t0 = time.time()
     for msg in frames:
         sender.send(msg)
     got_ref, got_fast = _drain(reference), _drain(fast)
+    t1 = time.time()
     assert len(got_ref) == len(got_fast) == len(frames)
-    assert all(_same(a, b) for a, b in zip(got_ref, got_fast, strict=True))
+    assert all(a.equals(b, timestamp_delta=None) for a, b in zip(got_ref, got_fast, strict=True))
     assert all(m.equals(f, timestamp_delta=None) for m, f in zip(got_fast, frames, strict=True))
-    assert abs(got_fast[0].timestamp - time.time()) < 5.0  # the kernel's receive time, as python-can gives
+    # the kernel's wall-clock receive time, as python-can gives (stamped on arrival, or on read
+    # while the kernel's timestamping is still being switched on)
+    for msg in got_ref + got_fast:
+        assert t0 - 0.01 <= msg.timestamp <= t1 + 0.01
 
 
 def test_own_frames_are_dropped_at_the_socket_and_others_see_them_unchanged(
-    port: int, opened: list[can.BusABC]
+    port: int, opened: list[can.BusABC], fast_bus: LoopbackUdpMulticastBus
 ) -> None:
-    fast = _open(opened, LoopbackUdpMulticastBus, port)
+    fast = fast_bus
     other = _open(opened, UdpMulticastBus, port)
     listener = _open(opened, UdpMulticastBus, port)
     mine, theirs = _frames(50, seed=2), _frames(30, seed=3)
@@ -109,14 +124,16 @@ def test_own_frames_are_dropped_at_the_socket_and_others_see_them_unchanged(
     got = _drain(fast)
     assert len(got) == len(theirs)
     assert all(g.equals(t, timestamp_delta=None) for g, t in zip(got, theirs, strict=True))
-    assert fast.own_dropped == len(mine)
+    # in the kernel nothing reaches the socket; by bytes each echo is read and dropped
+    assert fast.own_dropped == (0 if fast.kernel_filter else len(mine))
     heard = _drain(listener)  # python-can's bus hears the fast bus's frames as its own bus would send them
     assert len(heard) == len(sent)
     assert all(h.equals(m, timestamp_delta=None) for h, m in zip(heard, sent, strict=True))
 
 
 def test_memory_of_sent_datagrams_is_bounded(port: int, opened: list[can.BusABC]) -> None:
-    fast = _open(opened, LoopbackUdpMulticastBus, port)
+    fast = LoopbackUdpMulticastBus(buses.TEST_GROUP, port=port, hop_limit=0, fd=False, kernel_filter=False)
+    opened.append(fast)
     for msg in _frames(SENT_MEMORY + 100, seed=4):
         fast.send(msg)
         if fast.own_dropped == 0 and len(fast._sent) > 8:
@@ -126,8 +143,10 @@ def test_memory_of_sent_datagrams_is_bounded(port: int, opened: list[can.BusABC]
     assert len(fast._sent) <= 1
 
 
-def test_a_malformed_datagram_is_an_error_and_the_next_frame_still_arrives(port: int, opened: list[can.BusABC]) -> None:
-    fast = _open(opened, LoopbackUdpMulticastBus, port)
+def test_a_malformed_datagram_is_an_error_and_the_next_frame_still_arrives(
+    port: int, opened: list[can.BusABC], fast_bus: LoopbackUdpMulticastBus
+) -> None:
+    fast = fast_bus
     sender = _open(opened, UdpMulticastBus, port)
     raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -158,8 +177,10 @@ def test_a_port_counts_the_malformed_datagram(port: int, opened: list[can.BusABC
     assert bus_port.stats.malformed == 1
 
 
-def test_recv_with_a_timeout_waits_for_a_frame(port: int, opened: list[can.BusABC]) -> None:
-    fast = _open(opened, LoopbackUdpMulticastBus, port)
+def test_recv_with_a_timeout_waits_for_a_frame(
+    port: int, opened: list[can.BusABC], fast_bus: LoopbackUdpMulticastBus
+) -> None:
+    fast = fast_bus
     sender = _open(opened, UdpMulticastBus, port)
     t0 = time.monotonic()
     assert fast.recv(0.1) is None
@@ -193,4 +214,5 @@ async def test_the_floor_benchmark_runs_each_stage(port: int) -> None:
     assert wake.sent == 0 and wake.polled_own_echoes == 0
     assert abs(send.sent - send.ticks) <= 1 and send.polled_own_echoes == 0
     assert abs(poll.sent - poll.ticks) <= 1
-    assert abs(poll.polled_own_echoes - poll.sent) <= 2  # every own frame came back and was dropped
+    bus_filters = sys.platform.startswith("linux")  # own echoes dropped in the kernel: none is polled
+    assert poll.polled_own_echoes == 0 if bus_filters else abs(poll.polled_own_echoes - poll.sent) <= 2
