@@ -71,11 +71,10 @@ def _emulator_args(p: argparse.ArgumentParser) -> None:
 
 def _serve(build: object, args: argparse.Namespace, script: object = None) -> int:
     from harness.procs import die_with_parent
-    from harness.realtime import apply_scheduling, run_realtime
+    from harness.realtime import run_realtime
     from harness.rtnode import serve_node
 
     die_with_parent()
-    sched = apply_scheduling(args.rt_priority, args.slice_us * 1e-6)
     run_realtime(
         lambda: serve_node(
             build,  # type: ignore[arg-type]
@@ -84,7 +83,8 @@ def _serve(build: object, args: argparse.Namespace, script: object = None) -> in
             spin_s=args.spin_us * 1e-6,
             script=script,  # type: ignore[arg-type]
             stats_out=args.stats_out,
-            sched=sched,
+            rt_priority=args.rt_priority,
+            slice_s=args.slice_us * 1e-6,
         )
     )
     return 0

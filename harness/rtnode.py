@@ -39,7 +39,7 @@ from harness.clock import Clock
 from harness.hil import HilNode
 from harness.node import Node
 from harness.profile import Step
-from harness.realtime import DEFAULT_SPIN_S, RealtimeClock, quiet_gc
+from harness.realtime import DEFAULT_SLICE_S, DEFAULT_SPIN_S, RealtimeClock, apply_scheduling, quiet_gc
 
 PHASE_S = {"emulator": 0.0, "ecu": 0.0005, "hil": 0.0007}
 
@@ -166,12 +166,22 @@ async def serve_node(
     script: Script | None = None,
     stats_out: Path | None = None,
     quiet: bool = False,
-    sched: str = "",
+    rt_priority: int = 0,
+    slice_s: float = DEFAULT_SLICE_S,
 ) -> NodeReport:
-    """Run one node on the bus until SIGINT/SIGTERM (or until ``script`` returns)."""
+    """Run one node on the bus until SIGINT/SIGTERM (or until ``script`` returns).
+
+    Once the bus is open, the process is scheduled as ``rt_priority`` and
+    ``slice_s`` ask (:func:`~harness.realtime.apply_scheduling`).
+    """
     loop = asyncio.get_running_loop()
     clock = RealtimeClock(spin_s)
     bus = open_bus(bus_spec, allow_lan_multicast=allow_lan_multicast)
+    try:
+        sched = apply_scheduling(rt_priority, slice_s)
+    except BaseException:
+        bus.shutdown()
+        raise
     stop = asyncio.Event()
     signals = (signal.SIGINT, signal.SIGTERM)
     try:
