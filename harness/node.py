@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 from collections.abc import Callable, Iterable, Mapping
 from types import TracebackType
 
@@ -184,7 +185,7 @@ async def run_lockstep(clock: Clock, nodes: list[Node], period_s: float, phase_s
     per task).  A tick that starts a period or more late skips the missed
     deadlines (counted), it does not burst to catch up.
     """
-    t0 = clock.now() + phase_s
+    t0 = first_deadline(clock, period_s, phase_s)
     loop_epoch = getattr(clock, "loop_epoch", None)
     if loop_epoch is not None:
         await _run_on_loop_timers(clock, nodes, period_s, t0, loop_epoch)
@@ -193,6 +194,22 @@ async def run_lockstep(clock: Clock, nodes: list[Node], period_s: float, phase_s
     while True:
         await clock.sleep_until(t0 + k * period_s)
         k = _tick_all(nodes, t0, k, period_s, clock.now()) + 1
+
+
+def first_deadline(clock: Clock, period_s: float, phase_s: float) -> float:
+    """When a periodic driver's first tick is due: ``phase_s`` from now.
+
+    On a real-time clock started on the shared grid
+    (:meth:`~harness.realtime.RealtimeClock.start_on_grid`) it is the next
+    multiple of the period plus the phase instead, whenever the driver
+    starts, so nodes of different processes keep their phases to each other
+    (sensor sample at 0, controller at +0.5 ms).  In simulated time drivers
+    start at 0 and both are the same.
+    """
+    now = clock.now()
+    if not getattr(clock, "on_grid", False):
+        return now + phase_s
+    return phase_s + math.ceil((now - phase_s) / period_s - 1e-9) * period_s
 
 
 async def _run_on_loop_timers(clock: Clock, nodes: list[Node], period_s: float, t0: float, loop_epoch: float) -> None:

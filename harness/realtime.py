@@ -60,6 +60,7 @@ class RealtimeClock:
             raise ValueError("spin_s must be within [0, 1 ms]")
         self.spin_s = spin_s
         self.epoch = time.monotonic()
+        self.on_grid = False  # set by start_on_grid: periodic drivers then keep their phase on the grid
 
     def now(self) -> float:
         return time.monotonic() - self.epoch
@@ -90,6 +91,7 @@ class RealtimeClock:
         self.epoch = 0.0
         await self.sleep_until(grid)
         self.epoch = grid
+        self.on_grid = True
 
 
 def set_timer_slack(ns: int = TIMER_SLACK_NS) -> bool:

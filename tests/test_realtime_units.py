@@ -25,7 +25,7 @@ from harness import buses
 from harness.busload import bus_load, frame_bits
 from harness.clock import LoopClock
 from harness.monitor import SignalTable
-from harness.node import BusPort, Node, run_lockstep
+from harness.node import BusPort, Node, first_deadline, run_lockstep
 from harness.profile import Step, parse_json_profile, parse_profile
 from harness.realtime import RealtimeClock, new_realtime_loop
 from harness.rtnode import ecu_calibration
@@ -139,6 +139,26 @@ async def test_realtime_clock_ticks_on_absolute_deadlines() -> None:
     assert 200 <= t.size <= 302
     assert np.mean(np.diff(t)) == pytest.approx(0.001, rel=0.1)
     assert node.loop_stats.percentile(50) < 1e-3
+
+
+@pytest.mark.realtime
+@pytest.mark.asyncio
+async def test_a_node_started_late_keeps_its_phase_on_the_grid() -> None:
+    clock = RealtimeClock()
+    await clock.start_on_grid()
+    await asyncio.sleep(0.0033)  # start-up work between the epoch and the node's first tick
+    node = _Counter(clock)
+    task = asyncio.create_task(run_lockstep(clock, [node], 0.001, phase_s=0.0005))
+    await asyncio.sleep(0.1)
+    task.cancel()
+    with pytest.raises(asyncio.CancelledError):
+        await task
+    t = np.asarray(node.times)
+    assert t[0] >= 0.0035
+    offset = (t - 0.0005) % 0.001  # how far past its phase each tick ran: only its lateness
+    assert np.median(offset) < 0.3e-3  # gross: a busy machine wakes late, but not by a phase
+    assert first_deadline(clock, 0.001, 0.0005) % 0.001 == pytest.approx(0.0005, abs=1e-9)
+    assert first_deadline(LoopClock(), 0.001, 0.0005) == pytest.approx(LoopClock().now() + 0.0005, abs=1e-3)
 
 
 class _Failing(_Counter):
