@@ -9,11 +9,14 @@ Tests marked ``realtime`` get the real-time loop of the bench instead
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator, Mapping
 from typing import Any
 
 import pytest
 
+from dbc.errors import BusSetupError
+from harness import buses
 from harness.clock import SimEventLoop
 from harness.realtime import new_realtime_loop
 from harness.simbus import SimBus
@@ -32,3 +35,14 @@ def no_leaked_sim_buses() -> Iterator[None]:
     leaked = {name: len(peers) for name, peers in SimBus._channels.items() if peers}
     SimBus._channels.clear()
     assert not leaked, f"in-process buses left open: {leaked}"
+
+
+@pytest.fixture
+def loopback_multicast() -> None:
+    """Skip, with the reason, unless udp_multicast's test group routes via ``lo`` (the namespace of .ci/run)."""
+    if os.environ.get("WGBENCH_NO_NETNS"):
+        pytest.skip("WGBENCH_NO_NETNS is set: no loopback-only network namespace for udp_multicast")
+    try:
+        buses.check_multicast(buses.TEST_GROUP)
+    except BusSetupError as err:
+        pytest.skip(f"udp_multicast needs a loopback-only network namespace: {err}")

@@ -24,7 +24,6 @@ import pytest
 
 from dbc.codec import DBC_PATH, default_codec
 from dbc.e2e import E2EStatus
-from dbc.errors import BusSetupError
 from ecu.diagnostics import DtcId
 from emulator.faults import FaultId
 from emulator.unit import draw_unit
@@ -38,15 +37,6 @@ pytestmark = [pytest.mark.multiproc, pytest.mark.realtime]
 
 _ports = itertools.count(43300)
 SEED = 3
-
-
-def _loopback_or_skip() -> None:
-    if os.environ.get("WGBENCH_NO_NETNS"):
-        pytest.skip("WGBENCH_NO_NETNS is set: no loopback-only network namespace for udp_multicast")
-    try:
-        buses.check_multicast(buses.TEST_GROUP)
-    except BusSetupError as err:
-        pytest.skip(f"udp_multicast needs a loopback-only network namespace: {err}")
 
 
 class Procs:
@@ -79,8 +69,7 @@ class Procs:
 
 
 @pytest.fixture
-def bus_spec() -> str:
-    _loopback_or_skip()
+def bus_spec(loopback_multicast: None) -> str:
     return f"udp_multicast:{buses.TEST_GROUP},port={next(_ports)}"
 
 

@@ -7,7 +7,6 @@ network namespace (as the cross-process tests do) and skip otherwise.
 from __future__ import annotations
 
 import itertools
-import os
 import random
 import socket
 import sys
@@ -20,7 +19,6 @@ import pytest
 from can.interfaces.udp_multicast import UdpMulticastBus
 
 from dbc.codec import default_codec
-from dbc.errors import BusSetupError
 from harness import buses
 from harness.node import BusPort
 from harness.rtfloor import STAGES, measure_floor
@@ -30,14 +28,18 @@ _ports = itertools.count(43500)
 
 
 @pytest.fixture
-def port() -> int:
-    if os.environ.get("WGBENCH_NO_NETNS"):
-        pytest.skip("WGBENCH_NO_NETNS is set: no loopback-only network namespace for udp_multicast")
-    try:
-        buses.check_multicast(buses.TEST_GROUP)
-    except BusSetupError as err:
-        pytest.skip(f"udp_multicast needs a loopback-only network namespace: {err}")
+def port(loopback_multicast: None) -> int:
     return next(_ports)
+
+
+def _send_raw(data: bytes, port: int) -> None:
+    """One datagram on the group that no python-can bus packed."""
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        raw.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 0)
+        raw.sendto(data, (buses.TEST_GROUP, port))
+    finally:
+        raw.close()
 
 
 @pytest.fixture
@@ -148,12 +150,7 @@ def test_a_malformed_datagram_is_an_error_and_the_next_frame_still_arrives(
 ) -> None:
     fast = fast_bus
     sender = _open(opened, UdpMulticastBus, port)
-    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        raw.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 0)
-        raw.sendto(b"\xc1 not msgpack", (buses.TEST_GROUP, port))
-    finally:
-        raw.close()
+    _send_raw(b"\xc1 not msgpack", port)
     (good,) = _frames(1, seed=5)
     sender.send(good)
     time.sleep(0.05)
@@ -166,12 +163,7 @@ def test_a_malformed_datagram_is_an_error_and_the_next_frame_still_arrives(
 def test_a_port_counts_the_malformed_datagram(port: int, opened: list[can.BusABC]) -> None:
     fast = _open(opened, LoopbackUdpMulticastBus, port)
     bus_port = BusPort(fast, default_codec(), ("WG_Command",), ("WG_Feedback",))
-    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        raw.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 0)
-        raw.sendto(b"\x93\x01\x02", (buses.TEST_GROUP, port))
-    finally:
-        raw.close()
+    _send_raw(b"\x93\x01\x02", port)
     time.sleep(0.05)
     assert bus_port.poll() == []
     assert bus_port.stats.malformed == 1
