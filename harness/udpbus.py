@@ -27,6 +27,7 @@ compare the messages.
 from __future__ import annotations
 
 import ctypes
+import logging
 import select
 import socket
 import struct
@@ -42,6 +43,7 @@ from can.interfaces.udp_multicast.utils import pack_message, unpack_message
 SENT_MEMORY = 512  # datagrams remembered for own-echo recognition (~0.4 s of a node's traffic)
 _TIMESPEC = struct.Struct("@ll")
 _SO_ATTACH_FILTER = 26  # Linux, asm-generic/socket.h
+_LOG = logging.getLogger("can.bus")  # where python-can's BusABC.recv logs each frame
 
 
 def own_port_filter(port: int) -> list[tuple[int, int, int, int]]:
@@ -132,6 +134,15 @@ class LoopbackUdpMulticastBus(UdpMulticastBus):
         if self._tx is not None:
             self._tx.close()
         super().shutdown()
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        if timeout != 0.0 or self._filters is not None or not self._fast:
+            return super().recv(timeout)
+        # a poll without filters: BusABC.recv's loop and clock would only wrap this one call
+        msg, _ = self._recv_internal(0.0)
+        if msg is not None and _LOG.isEnabledFor(self.RECV_LOGGING_LEVEL):
+            _LOG.log(self.RECV_LOGGING_LEVEL, "Received: %s", msg)
+        return msg
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if not self._fast:
