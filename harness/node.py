@@ -75,6 +75,11 @@ class BusPort:
             self.max_rx_per_poll,
         )
 
+    @property
+    def own_echoes(self) -> int:
+        """Own frames received back: dropped here by ID, plus those the bus dropped itself (udp_multicast)."""
+        return self.stats.own_echo + int(getattr(self.bus, "own_dropped", 0))
+
     def send(self, name: str, values: Mapping[str, float], now: float) -> can.Message:
         """Encode ``name`` with the next alive counter and put it on the bus."""
         counter = self._counters[name]

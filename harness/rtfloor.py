@@ -71,11 +71,11 @@ async def measure_floor(seconds: float, bus_spec: str) -> dict[str, Stage]:
             quiet_gc()
             task = asyncio.create_task(run_lockstep(clock, [node], node.period_s))
             await asyncio.sleep(0.2)  # settle
-            ticks0, sent0, echo0 = node.loop_stats.ticks, port.tx_count, _own_echoes(port)
+            ticks0, sent0, echo0 = node.loop_stats.ticks, port.tx_count, port.own_echoes
             t0, c0 = time.monotonic(), time.process_time()
             await asyncio.sleep(seconds)
             cpu = 100.0 * (time.process_time() - c0) / (time.monotonic() - t0)
-            out[stage] = Stage(cpu, node.loop_stats.ticks - ticks0, port.tx_count - sent0, _own_echoes(port) - echo0)
+            out[stage] = Stage(cpu, node.loop_stats.ticks - ticks0, port.tx_count - sent0, port.own_echoes - echo0)
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await task
@@ -83,10 +83,6 @@ async def measure_floor(seconds: float, bus_spec: str) -> dict[str, Stage]:
     finally:
         bus.shutdown()
     return out
-
-
-def _own_echoes(port: BusPort) -> int:
-    return port.stats.own_echo + int(getattr(port.bus, "own_dropped", 0))
 
 
 def print_floor(seconds: float, bus_spec: str | None, rt_priority: int = 0, slice_s: float = DEFAULT_SLICE_S) -> None:

@@ -145,7 +145,7 @@ def report_of(node: Node, wall_s: float, cpu_s: float) -> NodeReport:
     port = node.port
     rx = port.stats.summary()
     rx["_other"]["overflow"] = port.stats.dropped_overflow
-    rx["_other"]["own_echo"] += getattr(port.bus, "own_dropped", 0)  # dropped at the socket (udp_multicast)
+    rx["_other"]["own_echo"] = port.own_echoes
     return NodeReport(
         name=node.name,
         wall_s=wall_s,
@@ -177,14 +177,10 @@ async def serve_node(
     loop = asyncio.get_running_loop()
     clock = RealtimeClock(spin_s)
     bus = open_bus(bus_spec, allow_lan_multicast=allow_lan_multicast)
-    try:
-        sched = apply_scheduling(rt_priority, slice_s)
-    except BaseException:
-        bus.shutdown()
-        raise
     stop = asyncio.Event()
     signals = (signal.SIGINT, signal.SIGTERM)
     try:
+        sched = apply_scheduling(rt_priority, slice_s)
         node = build(clock, bus)
         for sig in signals:
             loop.add_signal_handler(sig, stop.set)
