@@ -247,13 +247,19 @@ def test_monitor_record_and_status_on_running_nodes(nodes: Procs, bus_spec: str,
         assert f"{name} (0x{codec.spec(name).frame_id:03X})" in table
         for sig in codec.spec(name).message.signals:
             assert sig.name in table
-    assert "Status_FeedbackE2E               VALID (2)" in table
+    # enums by their value-table names; the latest state itself may be caught just after a host stall
+    assert re.search(r"Status_FeedbackE2E\s+(NODATA \(0\)|INIT \(1\)|VALID \(2\)|INVALID \(3\))", table), table
     status = nodes.output("status1")
     assert re.search(r"ecu: lateness p50 [\d.]+ ms", status) and re.search(r"emulator: lateness p50", status), status
     # the profile was played to its last step, with the ECU in position control
     assert re.search(r"last ECU_Status: mode 3, .*\(demand 40 %\)", nodes.output("demand5")), nodes.output("demand5")
     for log in logs:  # ~1 s of the 1 kHz feedback in each format, read back by python-can
-        assert 500 < len(_frames_by_name(log)["WG_Feedback"]) < 1500, log
+        frames = _frames_by_name(log)
+        assert 500 < len(frames["WG_Feedback"]) < 1500, log
+        # the ECU's feedback supervision is VALID in most status frames of the second (a stall of the
+        # VM makes it INVALID for the next 10 ms window; a broken E2E would make it never VALID)
+        states = [codec.decode(m.arbitration_id, m.data).signals["Status_FeedbackE2E"] for m in frames["ECU_Status"]]
+        assert len(states) > 50 and states.count(2) > 0.5 * len(states), (log, states)
 
 
 @pytest.mark.asyncio

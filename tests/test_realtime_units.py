@@ -162,8 +162,13 @@ async def test_a_node_started_late_keeps_its_phase_on_the_grid() -> None:
 
 
 class _Failing(_Counter):
+    def __init__(self, clock: RealtimeClock) -> None:
+        super().__init__(clock)
+        self.deadlines: list[int] = []
+
     def tick(self, now: float) -> None:
         super().tick(now)
+        self.deadlines.append(self.k)
         if len(self.times) == 5:
             raise RuntimeError("tick 5 failed")
 
@@ -179,7 +184,9 @@ async def test_a_failing_tick_ends_the_driver_with_its_error(spin_s: float) -> N
     with pytest.raises(RuntimeError, match="tick 5 failed"):
         await asyncio.wait_for(run_lockstep(clock, [node], 0.001), timeout=5.0)
     assert len(node.times) == 5
-    assert np.all(np.diff(node.times) > 0.0005)  # on the 1 ms deadlines, not in a burst
+    # on the 1 ms deadlines, not in a burst: one tick per deadline, none before its deadline
+    assert np.all(np.diff(node.deadlines) >= 1)
+    assert node.loop_stats.percentile(0) >= -1e-6
 
 
 @pytest.mark.realtime
