@@ -51,6 +51,7 @@ MODULES: tuple[str, ...] = (
     "harness.stats",
     "harness.frames",
     "harness.rx",
+    "harness.udpwire",
 )
 GROUP = "wgbench_native"  # mypyc's shared library: wgbench_native__mypyc
 ROOT = Path(__file__).resolve().parent.parent

@@ -40,6 +40,8 @@ from can.interfaces.udp_multicast import UdpMulticastBus
 from can.interfaces.udp_multicast.bus import SO_TIMESTAMPNS
 from can.interfaces.udp_multicast.utils import pack_message, unpack_message
 
+from harness import udpwire
+
 SENT_MEMORY = 512  # datagrams remembered for own-echo recognition (~0.4 s of a node's traffic)
 _TIMESPEC = struct.Struct("@ll")
 _SO_ATTACH_FILTER = 26  # Linux, asm-generic/socket.h
@@ -109,7 +111,9 @@ class LoopbackUdpMulticastBus(UdpMulticastBus):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if self.protocol is not can.CanProtocol.CAN_FD and msg.is_fd:
             raise can.CanOperationError("cannot send FD message over bus with CAN FD disabled")
-        data = pack_message(msg)
+        data = udpwire.encode(msg)
+        if data is None:
+            data = pack_message(msg)
         tx = self._tx
         if tx is None:
             sent = self._sent
@@ -184,8 +188,12 @@ class LoopbackUdpMulticastBus(UdpMulticastBus):
         seconds, nanoseconds = _TIMESPEC.unpack(ancillary[0][2])
         if nanoseconds >= 1_000_000_000:
             raise can.CanOperationError(f"Timestamp nanoseconds field was out of range: {nanoseconds}")
+        timestamp = seconds + nanoseconds * 1.0e-9
+        fast = udpwire.decode(data, timestamp)
+        if fast is not None:
+            return fast
         try:
-            msg = unpack_message(data, replace={"timestamp": seconds + nanoseconds * 1.0e-9}, check=True)
+            msg = unpack_message(data, replace={"timestamp": timestamp}, check=True)
         except Exception as exc:
             raise can.CanOperationError("could not unpack received message") from exc
         if self.protocol is not can.CanProtocol.CAN_FD and msg.is_fd:

@@ -33,6 +33,31 @@ for name in sys.argv[2].split(","):
     run_scenario(name, seed=3, record=out / f"{name}.log")
 for i, case in enumerate(CASES):
     run_case(case, seed=2, record=out / f"fault{i:02d}.log")
+# the udp_multicast wire path on frames of every shape, and on corrupted datagrams
+import random
+import can
+from harness import udpwire
+rng = random.Random(5)
+lines = []
+for _ in range(3000):
+    ext = rng.random() < 0.3
+    msg = can.Message(
+        timestamp=rng.choice([0.0, 1.5, rng.uniform(0, 1e9)]),
+        arbitration_id=rng.randrange(0x20000000 if ext else 0x800),
+        is_extended_id=ext,
+        is_fd=rng.random() < 0.1,
+        channel=rng.choice([None, None, None, "vcan0"]),
+        data=bytes(rng.randrange(256) for _ in range(rng.randrange(9))),
+    )
+    data = udpwire.encode(msg)
+    lines.append(repr(data))
+    if data is not None:
+        cut = bytearray(data)
+        cut[rng.randrange(len(cut))] = rng.randrange(256)
+        for datagram in (data, bytes(cut)):
+            got = udpwire.decode(datagram, rng.uniform(0, 1e9))
+            lines.append(repr(None if got is None else [getattr(got, k) for k in sorted(got.__slots__)]))
+(out / "udpwire.txt").write_text("\\n".join(lines))
 print(json.dumps(native.compiled_modules()))
 """
 
@@ -65,7 +90,7 @@ def test_compiled_and_pure_record_identical_logs(tmp_path: Path) -> None:
     assert pure == []  # ... and none did under WGBENCH_PURE
     names = sorted(p.name for p in (tmp_path / "pure").iterdir())
     assert names == sorted(p.name for p in (tmp_path / "compiled").iterdir())
-    assert len(names) == len(SCENARIOS) + 17  # every scenario and every fault case left a log
+    assert len(names) == len(SCENARIOS) + 17 + 1  # every scenario and every fault case left a log, + the wire
     for name in names:
         a = (tmp_path / "pure" / name).read_bytes()
         b = (tmp_path / "compiled" / name).read_bytes()
