@@ -99,7 +99,13 @@ def _demo(args: argparse.Namespace) -> int:
 
 def _perf_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per run (default 10)")
-    p.add_argument("--repeat", type=int, default=3, help="runs; the best and the median are reported (default 3)")
+    p.add_argument(
+        "--repeat",
+        type=int,
+        default=None,
+        help="runs; the best and the median are reported (default 3; with --realtime 1, and more runs add "
+        "their median and range)",
+    )
     p.add_argument(
         "--interface",
         default="wgsim",
@@ -144,12 +150,18 @@ def _perf(args: argparse.Namespace) -> int:
         from harness.rtperf import print_realtime_perf
 
         print_realtime_perf(
-            args.seconds, args.bus, args.seed, args.spin_us * 1e-6, args.rt_priority, slice_s=args.slice_us * 1e-6
+            args.seconds,
+            args.bus,
+            args.seed,
+            args.spin_us * 1e-6,
+            args.rt_priority,
+            slice_s=args.slice_us * 1e-6,
+            repeat=1 if args.repeat is None else args.repeat,
         )
         return 0
     from harness.perf import print_sim_perf
 
-    print_sim_perf(args.seconds, args.repeat, args.interface)
+    print_sim_perf(args.seconds, 3 if args.repeat is None else args.repeat, args.interface)
     return 0
 
 

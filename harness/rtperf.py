@@ -53,6 +53,19 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def steal_seconds() -> float | None:
+    """Time the hypervisor ran something else while this VM's CPUs wanted to run, summed over
+    CPUs (``steal`` of /proc/stat, 10 ms resolution); None where there is no /proc/stat."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+    except OSError:
+        return None
+    if len(fields) < 9 or fields[0] != "cpu":
+        return None
+    return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+
+
 @dataclass
 class Listener:
     """Every frame this process receives: command/feedback times and E2E per message."""
@@ -155,6 +168,7 @@ async def measure(
                     pids = {c.name: c.pid for c in children}
                     cpu0 = {n: cpu_seconds(p) for n, p in pids.items()}
                     self0 = time.process_time()
+                    steal0 = steal_seconds()
                     t0 = clock.now()
                     listener.measuring = True
                     k = 0
@@ -168,6 +182,9 @@ async def measure(
                     wall = clock.now() - t0
                     cpu = {n: 100.0 * (cpu_seconds(p) - cpu0[n]) / wall for n, p in pids.items()}
                     cpu["perf"] = 100.0 * (time.process_time() - self0) / wall
+                    steal1 = steal_seconds()
+                    steal = None if steal0 is None or steal1 is None else steal1 - steal0
+                    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
                 await sup.stop()
         finally:
             bus.shutdown()
@@ -188,6 +205,8 @@ async def measure(
         "listener_errors": listener.errors,
         "cmd_fb_ms": cmd_fb * 1e3,
         "fb_cmd_ms": fb_cmd * 1e3,
+        "steal_s": steal,
+        "load": load,
     }
 
 
@@ -213,6 +232,13 @@ def format_perf(r: dict) -> str:
         f"cpu <= {TARGETS['cpu_pct']:g} % per process, 0 frames lost"
     )
     lines.append(f"cpu of this process (vehicle side + listener): {r['cpu_pct']['perf']:.1f} %")
+    machine = []
+    if r.get("load") is not None:
+        machine.append(f"load average {r['load']:.2f} at the end")
+    if r.get("steal_s") is not None:
+        machine.append(f"the VM's CPUs lost {r['steal_s'] * 1e3:.0f} ms to steal time (hypervisor) in the window")
+    if machine:
+        lines.append("machine: " + "; ".join(machine))
     lines.append("frames lost (alive-counter gaps) / rejected, as seen by the receiving node:")
     for name in ("emulator", "ecu"):
         for msg, c in r["reports"][name]["rx"].items():
@@ -232,6 +258,45 @@ def format_perf(r: dict) -> str:
     return "\n".join(lines)
 
 
+def run_figures(r: dict) -> dict[str, float]:
+    """One run's headline figures, per process: p99 (ms), late > 1.5 ms (%), CPU (%); frames lost."""
+    out: dict[str, float] = {}
+    for name in ("emulator", "ecu"):
+        lp = r["reports"][name]["loop"]
+        out[f"{name} p99 ms"] = lp["p99_ms"]
+        out[f"{name} late %"] = lp["late_pct"]
+        out[f"{name} cpu %"] = r["cpu_pct"][name]
+    nodes_lost = sum(c["lost"] for n in ("emulator", "ecu") for m, c in r["reports"][n]["rx"].items() if m[0] != "_")
+    out["frames lost"] = float(nodes_lost + sum(r["listener_lost"].values()))
+    return out
+
+
+def _meets(key: str, value: float) -> bool:
+    if key.endswith("p99 ms"):
+        return value <= TARGETS["p99_ms"]
+    if key.endswith("late %"):
+        return value < TARGETS["late_pct"]
+    if key.endswith("cpu %"):
+        return value <= TARGETS["cpu_pct"]
+    return value == 0  # frames lost
+
+
+def format_repeats(runs: list[dict]) -> str:
+    """Median and range of each headline figure over the runs, and how many runs meet its target."""
+    figures = [run_figures(r) for r in runs]
+    lines = [f"over {len(runs)} runs of {runs[0]['seconds']:.0f} s: median [min, max], runs meeting the target"]
+    for key in figures[0]:
+        vals = np.array([f[key] for f in figures])
+        meets = sum(_meets(key, float(v)) for v in vals)
+        lines.append(
+            f"  {key:<16} {float(np.median(vals)):8.3f} [{vals.min():.3f}, {vals.max():.3f}]   {meets}/{len(vals)}"
+        )
+    steals = [r["steal_s"] for r in runs if r.get("steal_s") is not None]
+    if steals:
+        lines.append(f"  steal time per run: {', '.join(f'{s * 1e3:.0f}' for s in steals)} ms")
+    return "\n".join(lines)
+
+
 def print_realtime_perf(
     seconds: float,
     bus_spec: str | None,
@@ -239,7 +304,16 @@ def print_realtime_perf(
     spin_s: float = DEFAULT_SPIN_S,
     rt_priority: int = 0,
     slice_s: float = DEFAULT_SLICE_S,
+    repeat: int = 1,
 ) -> None:
-    """``wgbench perf --realtime``."""
+    """``wgbench perf --realtime``: ``repeat`` runs, each printed, then their spread."""
     spec = bus_spec or f"udp_multicast:{TEST_GROUP}"
-    print(format_perf(run_realtime(lambda: measure(seconds, spec, seed, spin_s, rt_priority, slice_s=slice_s))))
+    runs = []
+    for i in range(max(1, repeat)):
+        r = run_realtime(lambda: measure(seconds, spec, seed, spin_s, rt_priority, slice_s=slice_s))
+        runs.append(r)
+        if repeat > 1:
+            print(f"--- run {i + 1} of {repeat}")
+        print(format_perf(r), flush=True)
+    if repeat > 1:
+        print(format_repeats(runs))

@@ -302,3 +302,23 @@ async def test_sensor_open_fault_across_processes(procs: Procs, bus_spec: str) -
     finally:
         bus.shutdown()
     assert procs.procs["emulator"].poll() is None and procs.procs["ecu"].poll() is None
+
+
+def test_perf_realtime_repeats_and_summarises(bus_spec: str) -> None:
+    """The benchmark command end to end (figures not judged: wall-clock timing is the host's)."""
+    out = subprocess.run(
+        wgbench_argv("perf", "--realtime", "--bus", bus_spec, "--seconds", "1", "--repeat", "2"),
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert out.returncode == 0, out.stderr
+    text = out.stdout
+    assert text.count("--- run ") == 2 and text.count("real-time bench: emulator + ECU processes") == 2
+    summary = text[text.index("over 2 runs of") :]
+    rows = re.findall(r"^  (.+?)\s+([\d.]+) \[([\d.]+), ([\d.]+)\]\s+(\d)/2$", summary, re.M)
+    keys = [r[0] for r in rows]
+    assert keys == [f"{n} {f}" for n in ("emulator", "ecu") for f in ("p99 ms", "late %", "cpu %")] + ["frames lost"]
+    for _key, median, low, high, meets in rows:
+        assert float(low) <= float(median) <= float(high)
+        assert 0 <= int(meets) <= 2
