@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from dbc.errors import BenchError
-from harness.realtime import DEFAULT_SLICE_S
+from harness.realtime import DEFAULT_HOLD_S, DEFAULT_SLICE_S
 
 Handler = Callable[[argparse.Namespace], int]
 COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None], Handler]] = {}
@@ -137,6 +137,13 @@ def _perf_args(p: argparse.ArgumentParser) -> None:
         help=f"with --realtime: the nodes' fair-scheduler slice in us (default {DEFAULT_SLICE_S * 1e6:g}; "
         "0: the kernel's default)",
     )
+    p.add_argument(
+        "--hold-ms",
+        type=float,
+        default=DEFAULT_HOLD_S * 1e3,
+        help=f"with --realtime/--floor: the nodes' ticks per pass of the event loop, in ms of them "
+        f"(default {DEFAULT_HOLD_S * 1e3:g}; 0: every tick through the loop)",
+    )
 
 
 @command("perf", "benchmark: real-time factor of the simulated-time bench (--realtime: real-time bench)", _perf_args)
@@ -144,7 +151,7 @@ def _perf(args: argparse.Namespace) -> int:
     if args.floor:
         from harness.rtfloor import print_floor
 
-        print_floor(args.seconds, args.bus, args.rt_priority, slice_s=args.slice_us * 1e-6)
+        print_floor(args.seconds, args.bus, args.rt_priority, slice_s=args.slice_us * 1e-6, hold_s=args.hold_ms * 1e-3)
         return 0
     if args.realtime:
         from harness.rtperf import print_realtime_perf
@@ -156,6 +163,7 @@ def _perf(args: argparse.Namespace) -> int:
             args.spin_us * 1e-6,
             args.rt_priority,
             slice_s=args.slice_us * 1e-6,
+            hold_s=args.hold_ms * 1e-3,
             repeat=1 if args.repeat is None else args.repeat,
         )
         return 0

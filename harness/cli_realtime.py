@@ -14,7 +14,7 @@ import argparse
 from pathlib import Path
 
 from harness.cli import command
-from harness.realtime import DEFAULT_SLICE_S, DEFAULT_SPIN_S
+from harness.realtime import DEFAULT_HOLD_S, DEFAULT_SLICE_S, DEFAULT_SPIN_S
 
 
 def _bus_args(p: argparse.ArgumentParser) -> None:
@@ -62,6 +62,14 @@ def _rt_arg(p: argparse.ArgumentParser) -> None:
         help=f"without --rt-priority: ask the fair scheduler for this time slice (Linux >= 6.12, no privilege; "
         f"default {DEFAULT_SLICE_S * 1e6:g} us; 0: the kernel's default)",
     )
+    p.add_argument(
+        "--hold-ms",
+        type=float,
+        default=DEFAULT_HOLD_S * 1e3,
+        metavar="MS",
+        help=f"run the ticks due within this long in one pass of the event loop, sleeping between them: less "
+        f"CPU, signals answered within it (default {DEFAULT_HOLD_S * 1e3:g} ms; 0: every tick through the loop)",
+    )
 
 
 def _emulator_args(p: argparse.ArgumentParser) -> None:
@@ -85,6 +93,7 @@ def _serve(build: object, args: argparse.Namespace, script: object = None) -> in
             stats_out=args.stats_out,
             rt_priority=args.rt_priority,
             slice_s=args.slice_us * 1e-6,
+            hold_s=args.hold_ms * 1e-3,
         )
     )
     return 0
@@ -156,7 +165,14 @@ def _bench(args: argparse.Namespace) -> int:
     if args.allow_lan_multicast:
         common.append("--allow-lan-multicast")
     unit = ["--actuator", args.actuator] + (["--seed", str(args.seed)] if args.seed is not None else [])
-    unit += ["--rt-priority", str(args.rt_priority), "--slice-us", f"{args.slice_us:g}"]
+    unit += [
+        "--rt-priority",
+        str(args.rt_priority),
+        "--slice-us",
+        f"{args.slice_us:g}",
+        "--hold-ms",
+        f"{args.hold_ms:g}",
+    ]
     children = [
         Child("emulator", wgbench_argv("emulator", *common, *unit, *(["--fault-injection"] * args.fault_injection))),
         Child("ecu", wgbench_argv("ecu", *common, *unit)),

@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
+import time
 from collections.abc import Callable, Iterable, Mapping
 from types import TracebackType
 
@@ -193,7 +194,7 @@ async def run_lockstep(clock: Clock, nodes: list[Node], period_s: float, phase_s
     t0 = first_deadline(clock, period_s, phase_s)
     loop_epoch = getattr(clock, "loop_epoch", None)
     if loop_epoch is not None:
-        await _run_on_loop_timers(clock, nodes, period_s, t0, loop_epoch)
+        await _run_on_loop_timers(clock, nodes, period_s, t0, loop_epoch, float(getattr(clock, "hold_s", 0.0)))
         return
     k = 0
     while True:
@@ -217,22 +218,42 @@ def first_deadline(clock: Clock, period_s: float, phase_s: float) -> float:
     return phase_s + math.ceil((now - phase_s) / period_s - 1e-9) * period_s
 
 
-async def _run_on_loop_timers(clock: Clock, nodes: list[Node], period_s: float, t0: float, loop_epoch: float) -> None:
+async def _run_on_loop_timers(
+    clock: Clock, nodes: list[Node], period_s: float, t0: float, loop_epoch: float, hold_s: float = 0.0
+) -> None:
     """:func:`run_lockstep` from loop timer callbacks, for a clock that is the loop's clock + ``loop_epoch``.
 
     A periodic task that sleeps costs a future, a timer and a task step per
     period; a timer callback that re-arms itself costs only the timer, which
     at 1 kHz is a measurable share of a real-time node's CPU.
+
+    With ``hold_s`` > 0 one callback runs the ticks due within ``hold_s`` of
+    its first, sleeping (``time.sleep``, the same absolute deadlines) in
+    between, and hands the loop back only then: a pass through the event
+    loop costs more than the sleep, but the loop's other callbacks, tasks and
+    signal handlers wait up to ``hold_s``.
     """
     loop = asyncio.get_running_loop()
     done: asyncio.Future[None] = loop.create_future()
     k = 0
     handle: asyncio.TimerHandle | None = None
+    now = clock.now
+    sleep = time.sleep
 
     def fire() -> None:
         nonlocal k, handle
         try:
-            k = _tick_all(nodes, t0, k, period_s, clock.now()) + 1
+            first = now()
+            k = _tick_all(nodes, t0, k, period_s, first) + 1
+            if hold_s > 0.0:
+                hand_back = first + hold_s
+                due = t0 + k * period_s
+                while due < hand_back:
+                    delay = due - now()
+                    if delay > 0.0:
+                        sleep(delay)
+                    k = _tick_all(nodes, t0, k, period_s, now()) + 1
+                    due = t0 + k * period_s
         except Exception as err:  # ends run_lockstep with the tick's exception
             if not done.done():
                 done.set_exception(err)

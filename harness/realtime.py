@@ -39,6 +39,8 @@ T = TypeVar("T")
 
 DEFAULT_SPIN_S = 0.0
 DEFAULT_SLICE_S = 100e-6  # the shortest slice the kernel grants a fair task
+DEFAULT_HOLD_S = 0.01  # node processes: ticks per pass through the event loop, 10 ms of them
+MAX_HOLD_S = 0.1
 GRID_S = 0.01  # a multiple of every node period
 TIMER_SLACK_NS = 1000
 _PR_SET_TIMERSLACK = 29
@@ -55,10 +57,14 @@ class RealtimeClock:
     later), as sample and compute phases do on hardware.
     """
 
-    def __init__(self, spin_s: float = DEFAULT_SPIN_S) -> None:
+    def __init__(self, spin_s: float = DEFAULT_SPIN_S, hold_s: float = 0.0) -> None:
         if not 0.0 <= spin_s <= 1e-3:
-            raise ValueError("spin_s must be within [0, 1 ms]")
+            raise ConfigError(f"the spin must be within 0..1000 us, got {spin_s * 1e6:g} us")
+        if not 0.0 <= hold_s <= MAX_HOLD_S:
+            raise ConfigError(f"the hold must be within 0..{MAX_HOLD_S * 1e3:g} ms, got {hold_s * 1e3:g} ms")
         self.spin_s = spin_s
+        # periodic drivers run the ticks due within hold_s in one loop callback (harness.node.run_lockstep)
+        self.hold_s = hold_s
         self.epoch = time.monotonic()
         self.on_grid = False  # set by start_on_grid: periodic drivers then keep their phase on the grid
 

@@ -27,7 +27,7 @@ from dbc.codec import default_codec
 from harness.buses import TEST_GROUP, open_bus
 from harness.clock import Clock
 from harness.node import BusPort, Node, run_lockstep
-from harness.realtime import DEFAULT_SLICE_S, RealtimeClock, apply_scheduling, quiet_gc, run_realtime
+from harness.realtime import DEFAULT_HOLD_S, DEFAULT_SLICE_S, RealtimeClock, apply_scheduling, quiet_gc, run_realtime
 
 STAGES = ("wake", "+ send", "+ poll")
 
@@ -56,7 +56,7 @@ class _FloorNode(Node):
             self.port.send("WG_Command", {"Command_Mode": 1, "Command_Duty": 50.0}, now)
 
 
-async def measure_floor(seconds: float, bus_spec: str) -> dict[str, Stage]:
+async def measure_floor(seconds: float, bus_spec: str, hold_s: float = DEFAULT_HOLD_S) -> dict[str, Stage]:
     """Each stage of :data:`STAGES`, ``seconds`` long."""
     codec = default_codec()
     bus = open_bus(bus_spec)
@@ -64,7 +64,7 @@ async def measure_floor(seconds: float, bus_spec: str) -> dict[str, Stage]:
     try:
         port = BusPort(bus, codec, ("WG_Feedback",), ("WG_Command",))
         for stage, (send, poll) in zip(STAGES, ((False, False), (True, False), (True, True)), strict=True):
-            clock = RealtimeClock()
+            clock = RealtimeClock(hold_s=hold_s)
             await clock.start_on_grid()
             node = _FloorNode(clock, port, send, poll)
             port.poll()  # start from an empty queue
@@ -85,12 +85,21 @@ async def measure_floor(seconds: float, bus_spec: str) -> dict[str, Stage]:
     return out
 
 
-def print_floor(seconds: float, bus_spec: str | None, rt_priority: int = 0, slice_s: float = DEFAULT_SLICE_S) -> None:
+def print_floor(
+    seconds: float,
+    bus_spec: str | None,
+    rt_priority: int = 0,
+    slice_s: float = DEFAULT_SLICE_S,
+    hold_s: float = DEFAULT_HOLD_S,
+) -> None:
     """``wgbench perf --floor``."""
     spec = bus_spec or f"udp_multicast:{TEST_GROUP}"
     sched = apply_scheduling(rt_priority, slice_s)
-    cpu = run_realtime(lambda: measure_floor(seconds, spec))
-    print(f"1 kHz node floor on {spec} ({sched}), {seconds:g} s per stage, CPU % of one core:")
+    cpu = run_realtime(lambda: measure_floor(seconds, spec, hold_s))
+    print(
+        f"1 kHz node floor on {spec} ({sched}, {hold_s * 1e3:g} ms of ticks per loop pass), {seconds:g} s per stage, "
+        "CPU % of one core:"
+    )
     prev: Stage | None = None
     for name in STAGES:
         st = cpu[name]

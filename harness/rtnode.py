@@ -39,7 +39,14 @@ from harness.clock import Clock
 from harness.hil import HilNode
 from harness.node import Node
 from harness.profile import Step
-from harness.realtime import DEFAULT_SLICE_S, DEFAULT_SPIN_S, RealtimeClock, apply_scheduling, quiet_gc
+from harness.realtime import (
+    DEFAULT_HOLD_S,
+    DEFAULT_SLICE_S,
+    DEFAULT_SPIN_S,
+    RealtimeClock,
+    apply_scheduling,
+    quiet_gc,
+)
 
 PHASE_S = {"emulator": 0.0, "ecu": 0.0005, "hil": 0.0007}
 
@@ -168,14 +175,18 @@ async def serve_node(
     quiet: bool = False,
     rt_priority: int = 0,
     slice_s: float = DEFAULT_SLICE_S,
+    hold_s: float = DEFAULT_HOLD_S,
 ) -> NodeReport:
     """Run one node on the bus until SIGINT/SIGTERM (or until ``script`` returns).
 
     Once the bus is open, the process is scheduled as ``rt_priority`` and
-    ``slice_s`` ask (:func:`~harness.realtime.apply_scheduling`).
+    ``slice_s`` ask (:func:`~harness.realtime.apply_scheduling`).  Its
+    ticks go through the event loop once per ``hold_s`` (the rest sleep in
+    the tick callback, :func:`~harness.node.run_lockstep`), so a signal is
+    handled within ``hold_s``.
     """
     loop = asyncio.get_running_loop()
-    clock = RealtimeClock(spin_s)
+    clock = RealtimeClock(spin_s, hold_s)
     bus = open_bus(bus_spec, allow_lan_multicast=allow_lan_multicast)
     stop = asyncio.Event()
     signals = (signal.SIGINT, signal.SIGTERM)

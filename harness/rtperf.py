@@ -40,7 +40,7 @@ from harness.buses import TEST_GROUP, open_bus
 from harness.hil import TX as HIL_TX
 from harness.hil import HilNode
 from harness.procs import Child, Supervisor, wgbench_argv
-from harness.realtime import DEFAULT_SLICE_S, DEFAULT_SPIN_S, RealtimeClock, quiet_gc, run_realtime
+from harness.realtime import DEFAULT_HOLD_S, DEFAULT_SLICE_S, DEFAULT_SPIN_S, RealtimeClock, quiet_gc, run_realtime
 from harness.rtnode import PHASE_S
 
 STEP_S = 0.5
@@ -133,6 +133,7 @@ async def measure(
     rt_priority: int = 0,
     warmup_s: float = 1.5,
     slice_s: float = DEFAULT_SLICE_S,
+    hold_s: float = DEFAULT_HOLD_S,
 ) -> dict:
     """Run the two-process bench for ``seconds`` after a warm-up; every figure as a dict."""
     codec = default_codec()
@@ -151,7 +152,14 @@ async def measure(
     with tempfile.TemporaryDirectory(prefix="wgbench-perf-") as tmp:
         stats = {name: Path(tmp) / f"{name}.json" for name in ("emulator", "ecu")}
         common = ["--bus", bus_spec, "--seed", str(seed), "--spin-us", f"{spin_s * 1e6:g}"]
-        common += ["--rt-priority", str(rt_priority), "--slice-us", f"{slice_s * 1e6:g}"]
+        common += [
+            "--rt-priority",
+            str(rt_priority),
+            "--slice-us",
+            f"{slice_s * 1e6:g}",
+            "--hold-ms",
+            f"{hold_s * 1e3:g}",
+        ]
         children = [Child(n, wgbench_argv(n, *common, "--stats-out", str(stats[n]))) for n in ("emulator", "ecu")]
         try:
             async with Supervisor(children, echo=False) as sup:
@@ -199,6 +207,7 @@ async def measure(
         "seconds": wall,
         "bus": bus_spec,
         "rt_priority": rt_priority,
+        "hold_s": hold_s,
         "reports": reports,
         "cpu_pct": cpu,
         "listener_lost": listener.lost,
@@ -218,7 +227,8 @@ def format_perf(r: dict) -> str:
     """The figures as text, each next to its target."""
     scheds = {r["reports"][n].get("sched") or "?" for n in ("emulator", "ecu")}
     sched = " / ".join(sorted(scheds))
-    lines = [f"real-time bench: emulator + ECU processes ({sched}) on {r['bus']}, {r['seconds']:.1f} s measured"]
+    hold = f"; {r['hold_s'] * 1e3:g} ms of ticks per loop pass" if r.get("hold_s") else ""
+    lines = [f"real-time bench: emulator + ECU processes ({sched}{hold}) on {r['bus']}, {r['seconds']:.1f} s measured"]
     head = ("process", "ticks", "p50 ms", "p99 ms", "max ms", "late>1.5ms", "cpu %")
     lines.append(f"{head[0]:<10} " + " ".join(f"{h:>{w}}" for h, w in zip(head[1:], (7, 7, 7, 7, 11, 6), strict=True)))
     for name in ("emulator", "ecu"):
@@ -304,13 +314,14 @@ def print_realtime_perf(
     spin_s: float = DEFAULT_SPIN_S,
     rt_priority: int = 0,
     slice_s: float = DEFAULT_SLICE_S,
+    hold_s: float = DEFAULT_HOLD_S,
     repeat: int = 1,
 ) -> None:
     """``wgbench perf --realtime``: ``repeat`` runs, each printed, then their spread."""
     spec = bus_spec or f"udp_multicast:{TEST_GROUP}"
     runs = []
     for i in range(max(1, repeat)):
-        r = run_realtime(lambda: measure(seconds, spec, seed, spin_s, rt_priority, slice_s=slice_s))
+        r = run_realtime(lambda: measure(seconds, spec, seed, spin_s, rt_priority, slice_s=slice_s, hold_s=hold_s))
         runs.append(r)
         if repeat > 1:
             print(f"--- run {i + 1} of {repeat}")

@@ -122,8 +122,9 @@ class _Counter(Node):
 
 @pytest.mark.realtime
 @pytest.mark.asyncio
-async def test_realtime_clock_ticks_on_absolute_deadlines() -> None:
-    clock = RealtimeClock()
+@pytest.mark.parametrize("hold_s", [0.0, 0.01], ids=["every-tick-through-the-loop", "hold-10ms"])
+async def test_realtime_clock_ticks_on_absolute_deadlines(hold_s: float) -> None:
+    clock = RealtimeClock(hold_s=hold_s)
     await clock.start_on_grid()
     assert clock.epoch / 0.01 == pytest.approx(round(clock.epoch / 0.01), abs=1e-6)  # on the shared 10 ms grid
     assert 0.0 <= clock.now() < 0.05  # time counts from the epoch, like simulated time
@@ -135,8 +136,10 @@ async def test_realtime_clock_ticks_on_absolute_deadlines() -> None:
         await task
     t = np.asarray(node.times)
     # gross bounds only (2 busy cores): ~300 ticks, deadlines absolute so the
-    # mean period is 1 ms whatever the single-tick lateness
-    assert 200 <= t.size <= 302
+    # mean period is 1 ms whatever the single-tick lateness; under a hold the
+    # test's own sleep may end up to hold_s late
+    assert 200 <= t.size <= 302 + round(hold_s / 0.001)
+    assert np.all(np.diff(t) > 0)
     assert np.mean(np.diff(t)) == pytest.approx(0.001, rel=0.1)
     assert node.loop_stats.percentile(50) < 1e-3
 
@@ -175,10 +178,11 @@ class _Failing(_Counter):
 
 @pytest.mark.realtime
 @pytest.mark.asyncio
-@pytest.mark.parametrize("spin_s", [0.0, 1e-4])
-async def test_a_failing_tick_ends_the_driver_with_its_error(spin_s: float) -> None:
-    # without a spin the ticks run from loop timers, with one from a sleeping task
-    clock = RealtimeClock(spin_s)
+@pytest.mark.parametrize(("spin_s", "hold_s"), [(0.0, 0.0), (0.0, 0.01), (1e-4, 0.0)])
+async def test_a_failing_tick_ends_the_driver_with_its_error(spin_s: float, hold_s: float) -> None:
+    # without a spin the ticks run from loop timers (under a hold: several per
+    # callback), with one from a sleeping task
+    clock = RealtimeClock(spin_s, hold_s)
     assert (clock.loop_epoch is None) == (spin_s > 0)
     node = _Failing(clock)
     with pytest.raises(RuntimeError, match="tick 5 failed"):
@@ -216,9 +220,40 @@ def test_fair_scheduler_slice(slice_us: int, granted: str | None) -> None:
         assert got == f"SCHED_OTHER, {granted}"
 
 
-def test_clock_refuses_a_silly_spin() -> None:
-    with pytest.raises(ValueError):
+def test_clock_refuses_a_silly_spin_or_hold() -> None:
+    with pytest.raises(ConfigError, match="spin"):
         RealtimeClock(spin_s=0.01)
+    with pytest.raises(ConfigError, match="hold"):
+        RealtimeClock(hold_s=1.0)
+    with pytest.raises(ConfigError, match="hold"):
+        RealtimeClock(hold_s=-0.001)
+
+
+@pytest.mark.realtime
+@pytest.mark.asyncio
+async def test_under_a_hold_the_loop_gets_a_turn_every_hold() -> None:
+    hold_s = 0.01
+    clock = RealtimeClock(hold_s=hold_s)
+    await clock.start_on_grid()
+    node = _Counter(clock)
+    turns: list[float] = []
+    task = asyncio.create_task(run_lockstep(clock, [node], 0.001))
+    t_end = clock.now() + 0.3
+    while clock.now() < t_end:
+        await asyncio.sleep(0)  # a task that only wants a turn
+        turns.append(clock.now())
+    task.cancel()
+    with pytest.raises(asyncio.CancelledError):
+        await task
+    t = np.asarray(node.times)
+    # the ticks: one per deadline, on the grid, none before its deadline
+    assert np.all(np.diff(t) > 0) and 200 <= t.size <= 320
+    assert node.loop_stats.percentile(0) >= -1e-6
+    # the loop: between two turns of that task runs at most one pass of the driver's
+    # callback: its tick and the ones due within hold_s after it, at most 11
+    ticks_between = np.diff(np.searchsorted(t, np.asarray(turns)))
+    assert ticks_between.max() <= round(hold_s / 0.001) + 1
+    assert np.median(ticks_between[ticks_between > 0]) >= 5  # held: not one tick per pass
 
 
 # --- a late tick is latency, never wrong physics ----------------------------------------
