@@ -140,6 +140,11 @@ class Node:
         """Tick on absolute deadlines until cancelled."""
         await run_lockstep(self.clock, [self], self.period_s, self.phase_s)
 
+    @property
+    def task(self) -> asyncio.Task[None] | None:
+        """The node's running task: None before ``async with`` and after :meth:`stop`."""
+        return self._task
+
     async def __aenter__(self) -> Node:
         if self._task is None:
             self._task = asyncio.create_task(self._guarded(), name=self.name)

@@ -204,10 +204,13 @@ async def serve_node(
                 if script is not None:
                     helper = asyncio.create_task(_run_script(script, node), name=f"{node.name}-script")
                     helper.add_done_callback(lambda _t: stop.set())
-                while not stop.is_set() and node.error is None:
-                    with contextlib.suppress(TimeoutError):
-                        async with asyncio.timeout(0.05):
-                            await stop.wait()
+                # until a signal (or the script's end) sets stop, or the node's task ends with its error
+                stopping = asyncio.ensure_future(stop.wait())
+                watched: set[asyncio.Future[Any]] = {stopping}
+                if node.task is not None:
+                    watched.add(node.task)
+                await asyncio.wait(watched, return_when=asyncio.FIRST_COMPLETED)
+                stopping.cancel()
                 if helper is not None and not helper.done():
                     helper.cancel()
                     with contextlib.suppress(asyncio.CancelledError):

@@ -395,3 +395,39 @@ def test_realtime_commands_refuse_a_lan_route_in_one_line(
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "routes via dev eth0, not lo: refusing" in err, err
     assert spawned == []
+
+
+_SERVE_FAILING = """
+import time
+from dbc.codec import default_codec
+from harness.node import BusPort, Node
+from harness.realtime import RealtimeClock, run_realtime
+from harness.rtnode import serve_node
+from harness.rtnode import NodeFailedError
+
+class Failing(Node):
+    name = "failing"
+    def __init__(self, clock, bus):
+        super().__init__(clock, BusPort(bus, default_codec(), (), ()))
+        self.n = 0
+    def tick(self, now):
+        self.n += 1
+        if self.n == 50:
+            raise RuntimeError("tick 50 failed")
+
+t0 = time.monotonic()
+try:
+    run_realtime(lambda: serve_node(Failing, "virtual:wgbench-serve-test", slice_s=0.0, quiet=True))
+except NodeFailedError as err:
+    print(f"{err} after {time.monotonic() - t0:.3f} s")
+"""
+
+
+@pytest.mark.realtime
+def test_serve_node_ends_with_the_nodes_error() -> None:
+    # in a child: serving schedules and freezes the collector of its process
+    out = subprocess.run([sys.executable, "-c", _SERVE_FAILING], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    line = out.stdout.strip()
+    assert line.startswith("failing failed: RuntimeError('tick 50 failed')"), line
+    assert float(line.rsplit(" ", 2)[1]) < 10.0  # 50 ticks and the start on the grid; a gross bound
