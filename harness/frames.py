@@ -53,6 +53,24 @@ def tx_frame(timestamp: float, arbitration_id: int, data: bytes | bytearray) -> 
     return msg
 
 
+def rx_frame(timestamp: float, arbitration_id: int, is_extended_id: bool, data: bytearray) -> can.Message:
+    """``can.Message(timestamp=..., arbitration_id=..., is_extended_id=..., data=data)``, as received (``is_rx``)."""
+    msg: can.Message = _new(_Message)
+    msg.timestamp = timestamp
+    msg.arbitration_id = arbitration_id
+    msg.is_extended_id = is_extended_id
+    msg.is_remote_frame = False
+    msg.is_error_frame = False
+    msg.channel = None
+    msg.is_fd = False
+    msg.is_rx = True
+    msg.bitrate_switch = False
+    msg.error_state_indicator = False
+    msg.data = data
+    msg.dlc = len(data)
+    return msg
+
+
 def received_copy(msg: can.Message, channel: str) -> can.Message:
     """The copy of a sent frame that receivers get: ``can.Message`` of its fields on ``channel``, ``is_rx``.
 

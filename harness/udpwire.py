@@ -25,8 +25,8 @@ from typing import cast
 import can
 from can.interfaces.udp_multicast.utils import pack_message
 
-_new = object.__new__
-_Message = can.Message
+from harness.frames import rx_frame
+
 _DOUBLE = struct.Struct(">d")
 
 # msgpack: fixmap of 11, then fixstr keys (0xa0 | length) in pack_message's order
@@ -159,20 +159,7 @@ def decode(datagram: bytes, timestamp: float) -> can.Message | None:
     end = start + dlc
     if n != end + len(_TAIL) or not datagram.startswith(_TAIL, end):
         return None
-    msg: can.Message = _new(_Message)
-    msg.timestamp = timestamp
-    msg.arbitration_id = fid
-    msg.is_extended_id = ext
-    msg.is_remote_frame = False
-    msg.is_error_frame = False
-    msg.channel = None
-    msg.is_fd = False
-    msg.is_rx = True
-    msg.bitrate_switch = False
-    msg.error_state_indicator = False
-    msg.data = bytearray(datagram[start:end])
-    msg.dlc = dlc
-    return msg
+    return rx_frame(timestamp, fid, ext, bytearray(datagram[start:end]))
 
 
 def _probes() -> list[can.Message]:
