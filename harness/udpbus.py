@@ -9,7 +9,8 @@ wire format (msgpack, :func:`~can.interfaces.udp_multicast.utils.pack_message`)
 and timestamps, and changes only the receive path:
 
 - a non-blocking ``recvmsg(MSG_DONTWAIT)`` first, ``select()`` only when the
-  caller does want to wait;
+  caller does want to wait; the read, its checks and the unpacking are
+  :class:`harness.udpwire.Reader`, compiled with the hot-path modules;
 - the node's own datagrams never reach it: on Linux the bus sends from a
   socket of its own (an ephemeral port) and a socket filter (classic BPF) on
   the receiving socket drops datagrams from that port in the kernel, so an
@@ -37,13 +38,11 @@ from typing import Any
 
 import can
 from can.interfaces.udp_multicast import UdpMulticastBus
-from can.interfaces.udp_multicast.bus import SO_TIMESTAMPNS
-from can.interfaces.udp_multicast.utils import pack_message, unpack_message
+from can.interfaces.udp_multicast.utils import pack_message
 
 from harness import udpwire
 
 SENT_MEMORY = 512  # datagrams remembered for own-echo recognition (~0.4 s of a node's traffic)
-_TIMESPEC = struct.Struct("@ll")
 _SO_ATTACH_FILTER = 26  # Linux, asm-generic/socket.h
 _LOG = logging.getLogger("can.bus")  # where python-can's BusABC.recv logs each frame
 
@@ -74,15 +73,20 @@ class LoopbackUdpMulticastBus(UdpMulticastBus):
         super().__init__(*args, **kwargs)
         mc = self._multicast
         self._sock: socket.socket = mc._socket
-        self._max_buffer: int = mc.max_buffer
-        self._anc_size: int = mc.received_ancillary_buffer_size
         # without SO_TIMESTAMPNS (not Linux) the library's own receive is used
         self._fast = bool(mc.timestamp_nanosecond) and hasattr(socket, "MSG_DONTWAIT")
-        self._sent: dict[bytes, None] = {}
-        self.own_dropped = 0
+        self._reader = udpwire.Reader(
+            self._sock, mc.max_buffer, mc.received_ancillary_buffer_size, self.protocol is can.CanProtocol.CAN_FD
+        )
+        self._sent: dict[bytes, None] = self._reader.sent  # what this bus sent, until its echo is read
         self._dest: tuple[str, int] = mc._send_destination
         self._tx: socket.socket | None = self._open_filtered_sender(mc.hop_limit) if kernel_filter else None
         self._tx_timeout: float | None = None
+
+    @property
+    def own_dropped(self) -> int:
+        """Own echoes read and dropped by their bytes (0 with the kernel filter: none is read)."""
+        return self._reader.own_dropped
 
     @property
     def kernel_filter(self) -> bool:
@@ -143,7 +147,7 @@ class LoopbackUdpMulticastBus(UdpMulticastBus):
         if timeout != 0.0 or self._filters is not None or not self._fast:
             return super().recv(timeout)
         # a poll without filters: BusABC.recv's loop and clock would only wrap this one call
-        msg, _ = self._recv_internal(0.0)
+        msg = self._reader.poll()
         if msg is not None and _LOG.isEnabledFor(self.RECV_LOGGING_LEVEL):
             _LOG.log(self.RECV_LOGGING_LEVEL, "Received: %s", msg)
         return msg
@@ -151,51 +155,22 @@ class LoopbackUdpMulticastBus(UdpMulticastBus):
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if not self._fast:
             return super()._recv_internal(timeout)
-        sock, sent = self._sock, self._sent
         deadline = None if not timeout else time.monotonic() + timeout
         while True:
-            try:
-                data, ancillary, _flags, _addr = sock.recvmsg(self._max_buffer, self._anc_size, socket.MSG_DONTWAIT)
-            except BlockingIOError:
-                if timeout == 0.0:  # a poll: the queue is empty
-                    return None, False
-                if deadline is None:
-                    wait: float | None = None
-                else:
-                    wait = deadline - time.monotonic()
-                    if wait <= 0.0:
-                        return None, False
-                try:
-                    ready, _, _ = select.select([sock], [], [], wait)
-                except OSError as exc:
-                    raise can.CanOperationError(f"Failed to wait for IP/UDP socket: {exc}") from exc
-                if not ready:
-                    return None, False
-                continue
-            except OSError as exc:
-                raise can.CanOperationError(f"Failed to receive from IP/UDP socket: {exc}") from exc
-            if data in sent:
-                del sent[data]
-                self.own_dropped += 1
-                continue
-            msg = self._unpack(data, ancillary)
+            msg = self._reader.poll()
             if msg is not None:
                 return msg, False
-
-    def _unpack(self, data: bytes, ancillary: list[tuple[int, int, bytes]]) -> can.Message | None:
-        if len(ancillary) != 1 or ancillary[0][:2] != (socket.SOL_SOCKET, SO_TIMESTAMPNS):
-            raise can.CanOperationError("received control message type that was not requested")
-        seconds, nanoseconds = _TIMESPEC.unpack(ancillary[0][2])
-        if nanoseconds >= 1_000_000_000:
-            raise can.CanOperationError(f"Timestamp nanoseconds field was out of range: {nanoseconds}")
-        timestamp = seconds + nanoseconds * 1.0e-9
-        fast = udpwire.decode(data, timestamp)
-        if fast is not None:
-            return fast
-        try:
-            msg = unpack_message(data, replace={"timestamp": timestamp}, check=True)
-        except Exception as exc:
-            raise can.CanOperationError("could not unpack received message") from exc
-        if self.protocol is not can.CanProtocol.CAN_FD and msg.is_fd:
-            return None  # an FD frame on a classic bus: not delivered (as python-can does)
-        return msg
+            if timeout == 0.0:  # a poll: the queue is empty
+                return None, False
+            if deadline is None:
+                wait: float | None = None
+            else:
+                wait = deadline - time.monotonic()
+                if wait <= 0.0:
+                    return None, False
+            try:
+                ready, _, _ = select.select([self._sock], [], [], wait)
+            except OSError as exc:
+                raise can.CanOperationError(f"Failed to wait for IP/UDP socket: {exc}") from exc
+            if not ready:
+                return None, False

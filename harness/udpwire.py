@@ -19,15 +19,19 @@ the library on random and corrupted datagrams.
 
 from __future__ import annotations
 
+import socket
 import struct
 from typing import cast
 
 import can
-from can.interfaces.udp_multicast.utils import pack_message
+from can.interfaces.udp_multicast.bus import SO_TIMESTAMPNS
+from can.interfaces.udp_multicast.utils import pack_message, unpack_message
 
 from harness.frames import rx_frame
 
 _DOUBLE = struct.Struct(">d")
+_TIMESPEC = struct.Struct("@ll")
+_DONTWAIT: int = getattr(socket, "MSG_DONTWAIT", 0)
 
 # msgpack: fixmap of 11, then fixstr keys (0xa0 | length) in pack_message's order
 _HEAD = b"\x8b\xa9timestamp\xcb"  # + float64
@@ -160,6 +164,57 @@ def decode(datagram: bytes, timestamp: float) -> can.Message | None:
     if n != end + len(_TAIL) or not datagram.startswith(_TAIL, end):
         return None
     return rx_frame(timestamp, fid, ext, bytearray(datagram[start:end]))
+
+
+class Reader:
+    """Reads a udp_multicast bus's socket without waiting, as python-can's receive does.
+
+    :meth:`poll` is every node's per-tick read of
+    :class:`~harness.udpbus.LoopbackUdpMulticastBus` (Linux: the kernel's
+    ``SO_TIMESTAMPNS`` stamps each datagram).  A datagram in ``sent`` is this
+    bus's own echo: removed from ``sent``, counted in :attr:`own_dropped`,
+    skipped.  The checks and errors are python-can's
+    (``GeneralPurposeUdpMulticastBus.recv`` and ``UdpMulticastBus._recv_internal``).
+    """
+
+    def __init__(self, sock: socket.socket, max_buffer: int, ancillary_size: int, fd: bool) -> None:
+        self.sock = sock
+        self.max_buffer = max_buffer
+        self.ancillary_size = ancillary_size
+        self.fd = fd
+        self.sent: dict[bytes, None] = {}
+        self.own_dropped = 0
+
+    def poll(self) -> can.Message | None:
+        """The next message waiting on the socket; None when none is."""
+        while True:
+            try:
+                data, ancillary, _flags, _addr = self.sock.recvmsg(self.max_buffer, self.ancillary_size, _DONTWAIT)
+            except BlockingIOError:
+                return None
+            except OSError as exc:
+                raise can.CanOperationError(f"Failed to receive from IP/UDP socket: {exc}") from exc
+            sent = self.sent
+            if sent and data in sent:
+                del sent[data]
+                self.own_dropped += 1
+                continue
+            if len(ancillary) != 1 or ancillary[0][0] != socket.SOL_SOCKET or ancillary[0][1] != SO_TIMESTAMPNS:
+                raise can.CanOperationError("received control message type that was not requested")
+            seconds, nanoseconds = _TIMESPEC.unpack(ancillary[0][2])
+            if nanoseconds >= 1_000_000_000:
+                raise can.CanOperationError(f"Timestamp nanoseconds field was out of range: {nanoseconds}")
+            timestamp = seconds + nanoseconds * 1.0e-9
+            msg = decode(data, timestamp)
+            if msg is not None:
+                return msg
+            try:
+                msg = unpack_message(data, replace={"timestamp": timestamp}, check=True)
+            except Exception as exc:
+                raise can.CanOperationError("could not unpack received message") from exc
+            if msg.is_fd and not self.fd:
+                continue  # an FD frame on a classic bus: not delivered (as python-can does)
+            return msg
 
 
 def _probes() -> list[can.Message]:
