@@ -138,11 +138,11 @@ def _perf_args(p: argparse.ArgumentParser) -> None:
         "0: the kernel's default)",
     )
     p.add_argument(
-        "--hold-ms",
+        "--loop-every-ms",
         type=float,
         default=DEFAULT_HOLD_S * 1e3,
-        help=f"with --realtime/--floor: the nodes' ticks per pass of the event loop, in ms of them "
-        f"(default {DEFAULT_HOLD_S * 1e3:g}; 0: every tick through the loop)",
+        help=f"with --realtime/--floor: the nodes give their event loop a turn every this many ms of ticks "
+        f"(default {DEFAULT_HOLD_S * 1e3:g}; 0: after every tick)",
     )
 
 
@@ -151,7 +151,9 @@ def _perf(args: argparse.Namespace) -> int:
     if args.floor:
         from harness.rtfloor import print_floor
 
-        print_floor(args.seconds, args.bus, args.rt_priority, slice_s=args.slice_us * 1e-6, hold_s=args.hold_ms * 1e-3)
+        print_floor(
+            args.seconds, args.bus, args.rt_priority, slice_s=args.slice_us * 1e-6, hold_s=args.loop_every_ms * 1e-3
+        )
         return 0
     if args.realtime:
         from harness.rtperf import print_realtime_perf
@@ -163,7 +165,7 @@ def _perf(args: argparse.Namespace) -> int:
             args.spin_us * 1e-6,
             args.rt_priority,
             slice_s=args.slice_us * 1e-6,
-            hold_s=args.hold_ms * 1e-3,
+            hold_s=args.loop_every_ms * 1e-3,
             repeat=1 if args.repeat is None else args.repeat,
         )
         return 0

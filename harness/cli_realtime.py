@@ -63,12 +63,12 @@ def _rt_arg(p: argparse.ArgumentParser) -> None:
         f"default {DEFAULT_SLICE_S * 1e6:g} us; 0: the kernel's default)",
     )
     p.add_argument(
-        "--hold-ms",
+        "--loop-every-ms",
         type=float,
         default=DEFAULT_HOLD_S * 1e3,
         metavar="MS",
-        help=f"run the ticks due within this long in one pass of the event loop, sleeping between them: less "
-        f"CPU, signals answered within it (default {DEFAULT_HOLD_S * 1e3:g} ms; 0: every tick through the loop)",
+        help=f"give the event loop a turn every MS of ticks, sleeping to each tick's deadline in between: less "
+        f"CPU, signals answered within MS (default {DEFAULT_HOLD_S * 1e3:g}; 0: after every tick)",
     )
 
 
@@ -93,7 +93,7 @@ def _serve(build: object, args: argparse.Namespace, script: object = None) -> in
             stats_out=args.stats_out,
             rt_priority=args.rt_priority,
             slice_s=args.slice_us * 1e-6,
-            hold_s=args.hold_ms * 1e-3,
+            hold_s=args.loop_every_ms * 1e-3,
         )
     )
     return 0
@@ -115,10 +115,10 @@ def _ecu(args: argparse.Namespace) -> int:
 
 def _demand_args(p: argparse.ArgumentParser) -> None:
     _bus_args(p)
-    p.add_argument("position", type=float, nargs="?", help="closed-loop position demand in % (100 = closed)")
+    p.add_argument("position", type=float, nargs="?", help="closed-loop position demand in %% (100 = closed)")
     p.add_argument("--profile", type=Path, help="time,demand,rpm[,throttle] steps (text/CSV or .json)")
     p.add_argument("--rpm", type=float, help="engine speed to request (default: leave the engine as it is)")
-    p.add_argument("--throttle", type=float, default=25.0, help="throttle % with --rpm or a profile (default 25)")
+    p.add_argument("--throttle", type=float, default=25.0, help="throttle %% with --rpm or a profile (default 25)")
     p.add_argument("--duration", type=float, help="stop after this many seconds (default: Ctrl-C; profile: its end)")
     p.add_argument("--hold", type=float, default=0.5, help="seconds to hold a profile's last step (default 0.5)")
     p.add_argument("--spin-us", type=float, default=0.0, help="busy-wait before each 10 ms tick (default 0)")
@@ -170,8 +170,8 @@ def _bench(args: argparse.Namespace) -> int:
         str(args.rt_priority),
         "--slice-us",
         f"{args.slice_us:g}",
-        "--hold-ms",
-        f"{args.hold_ms:g}",
+        "--loop-every-ms",
+        f"{args.loop_every_ms:g}",
     ]
     children = [
         Child("emulator", wgbench_argv("emulator", *common, *unit, *(["--fault-injection"] * args.fault_injection))),

@@ -97,8 +97,8 @@ def print_floor(
     sched = apply_scheduling(rt_priority, slice_s)
     cpu = run_realtime(lambda: measure_floor(seconds, spec, hold_s))
     print(
-        f"1 kHz node floor on {spec} ({sched}, {hold_s * 1e3:g} ms of ticks per loop pass), {seconds:g} s per stage, "
-        "CPU % of one core:"
+        f"1 kHz node floor on {spec} ({sched}, event loop every {hold_s * 1e3:g} ms of ticks), "
+        f"{seconds:g} s per stage, CPU % of one core:"
     )
     prev: Stage | None = None
     for name in STAGES:

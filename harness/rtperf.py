@@ -157,7 +157,7 @@ async def measure(
             str(rt_priority),
             "--slice-us",
             f"{slice_s * 1e6:g}",
-            "--hold-ms",
+            "--loop-every-ms",
             f"{hold_s * 1e3:g}",
         ]
         children = [Child(n, wgbench_argv(n, *common, "--stats-out", str(stats[n]))) for n in ("emulator", "ecu")]
@@ -227,7 +227,7 @@ def format_perf(r: dict) -> str:
     """The figures as text, each next to its target."""
     scheds = {r["reports"][n].get("sched") or "?" for n in ("emulator", "ecu")}
     sched = " / ".join(sorted(scheds))
-    hold = f"; {r['hold_s'] * 1e3:g} ms of ticks per loop pass" if r.get("hold_s") else ""
+    hold = f"; event loop every {r['hold_s'] * 1e3:g} ms of ticks" if r.get("hold_s") else ""
     lines = [f"real-time bench: emulator + ECU processes ({sched}{hold}) on {r['bus']}, {r['seconds']:.1f} s measured"]
     head = ("process", "ticks", "p50 ms", "p99 ms", "max ms", "late>1.5ms", "cpu %")
     lines.append(f"{head[0]:<10} " + " ".join(f"{h:>{w}}" for h, w in zip(head[1:], (7, 7, 7, 7, 11, 6), strict=True)))

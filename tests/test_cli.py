@@ -71,3 +71,14 @@ def test_perf_prints_the_real_time_factor(capsys: pytest.CaptureFixture[str]) ->
     frames = re.search(r"frames on the bus per run: (\d+)", out)
     # DBC cycle times: 2 frames per ms, 6 per 10 ms, 6 per 100 ms, plus the DTC status changes at start
     assert frames and int(frames.group(1)) == pytest.approx(0.5e3 * (2 + 0.6 + 0.06), abs=40)
+
+
+def test_every_command_prints_its_help(capsys: pytest.CaptureFixture[str]) -> None:
+    from harness.cli import COMMANDS, main
+
+    assert len(COMMANDS) >= 15
+    for name in COMMANDS:
+        with pytest.raises(SystemExit) as exit_:
+            main([name, "--help"])
+        assert exit_.value.code == 0, name
+        assert capsys.readouterr().out.startswith("usage: wgbench " + name), name
