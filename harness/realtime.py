@@ -63,7 +63,8 @@ class RealtimeClock:
         if not 0.0 <= hold_s <= MAX_HOLD_S:
             raise ConfigError(f"the hold must be within 0..{MAX_HOLD_S * 1e3:g} ms, got {hold_s * 1e3:g} ms")
         self.spin_s = spin_s
-        # periodic drivers run the ticks due within hold_s in one loop callback (harness.node.run_lockstep)
+        # periodic drivers run the ticks due within hold_s in one loop callback (harness.node.run_lockstep);
+        # with a spin they sleep in a task instead and hold nothing
         self.hold_s = hold_s
         self.epoch = time.monotonic()
         self.on_grid = False  # set by start_on_grid: periodic drivers then keep their phase on the grid

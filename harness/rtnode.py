@@ -206,11 +206,13 @@ async def serve_node(
                     helper.add_done_callback(lambda _t: stop.set())
                 # until a signal (or the script's end) sets stop, or the node's task ends with its error
                 stopping = asyncio.ensure_future(stop.wait())
-                watched: set[asyncio.Future[Any]] = {stopping}
-                if node.task is not None:
-                    watched.add(node.task)
-                await asyncio.wait(watched, return_when=asyncio.FIRST_COMPLETED)
-                stopping.cancel()
+                try:
+                    watched: set[asyncio.Future[Any]] = {stopping}
+                    if node.task is not None:
+                        watched.add(node.task)
+                    await asyncio.wait(watched, return_when=asyncio.FIRST_COMPLETED)
+                finally:
+                    stopping.cancel()
                 if helper is not None and not helper.done():
                     helper.cancel()
                     with contextlib.suppress(asyncio.CancelledError):
