@@ -37,24 +37,12 @@ SLOTS = frozenset(
 
 def tx_frame(timestamp: float, arbitration_id: int, data: bytes | bytearray) -> can.Message:
     """``can.Message(timestamp=..., arbitration_id=..., is_extended_id=False, data=data)``."""
-    msg: can.Message = _new(_Message)
-    msg.timestamp = timestamp
-    msg.arbitration_id = arbitration_id
-    msg.is_extended_id = False
-    msg.is_remote_frame = False
-    msg.is_error_frame = False
-    msg.channel = None
-    msg.is_fd = False
-    msg.is_rx = True
-    msg.bitrate_switch = False
-    msg.error_state_indicator = False
-    msg.data = payload = data if type(data) is bytearray else bytearray(data)
-    msg.dlc = len(payload)
-    return msg
+    return data_frame(timestamp, arbitration_id, False, data if type(data) is bytearray else bytearray(data))
 
 
-def rx_frame(timestamp: float, arbitration_id: int, is_extended_id: bool, data: bytearray) -> can.Message:
-    """``can.Message(timestamp=..., arbitration_id=..., is_extended_id=..., data=data)``, as received (``is_rx``)."""
+def data_frame(timestamp: float, arbitration_id: int, is_extended_id: bool, data: bytearray) -> can.Message:
+    """``can.Message(timestamp=..., arbitration_id=..., is_extended_id=..., data=data)``: a classic data
+    frame, no channel (``is_rx`` as the constructor's default)."""
     msg: can.Message = _new(_Message)
     msg.timestamp = timestamp
     msg.arbitration_id = arbitration_id

@@ -27,7 +27,7 @@ import can
 from can.interfaces.udp_multicast.bus import SO_TIMESTAMPNS
 from can.interfaces.udp_multicast.utils import pack_message, unpack_message
 
-from harness.frames import rx_frame
+from harness.frames import data_frame
 
 _DOUBLE = struct.Struct(">d")
 _TIMESPEC = struct.Struct("@ll")
@@ -163,7 +163,7 @@ def decode(datagram: bytes, timestamp: float) -> can.Message | None:
     end = start + dlc
     if n != end + len(_TAIL) or not datagram.startswith(_TAIL, end):
         return None
-    return rx_frame(timestamp, fid, ext, bytearray(datagram[start:end]))
+    return data_frame(timestamp, fid, ext, bytearray(datagram[start:end]))
 
 
 class Reader:

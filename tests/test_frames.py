@@ -5,7 +5,7 @@ from __future__ import annotations
 import can
 import pytest
 
-from harness.frames import SLOTS, received_copy, rx_frame, tx_frame
+from harness.frames import SLOTS, data_frame, received_copy, tx_frame
 
 
 def _slots(msg: can.Message) -> dict[str, object]:
@@ -28,10 +28,10 @@ def test_tx_frame_equals_the_constructor(data: bytes) -> None:
 
 
 @pytest.mark.parametrize(("fid", "ext"), [(0x120, False), (0x1ABCDEF, True)])
-def test_rx_frame_equals_the_constructor(fid: int, ext: bool) -> None:
+def test_data_frame_equals_the_constructor(fid: int, ext: bool) -> None:
     data = bytearray(b"\x01\x02\x03")
     ref = can.Message(timestamp=2.5, arbitration_id=fid, is_extended_id=ext, data=data, is_rx=True, check=True)
-    got = rx_frame(2.5, fid, ext, data)
+    got = data_frame(2.5, fid, ext, data)
     assert _slots(got) == _slots(ref)
     assert got.data is data
 
