@@ -19,6 +19,7 @@ the library on random and corrupted datagrams.
 
 from __future__ import annotations
 
+import math
 import socket
 import struct
 from typing import cast
@@ -110,7 +111,7 @@ def decode(datagram: bytes, timestamp: float) -> can.Message | None:
     """
     if not ENABLED or not datagram.startswith(_HEAD) or not datagram.startswith(_K_ID, _T_ID):
         return None
-    if timestamp < 0.0 or timestamp != timestamp or timestamp == float("inf"):
+    if timestamp < 0.0 or not math.isfinite(timestamp):
         return None  # the library refuses it: let it say so
     pos = _T_ID + len(_K_ID)
     n = len(datagram)
