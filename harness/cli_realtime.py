@@ -157,7 +157,7 @@ def _bench_args(p: argparse.ArgumentParser) -> None:
 def _bench(args: argparse.Namespace) -> int:
     import asyncio
 
-    from harness.procs import Child, supervise, wgbench_argv
+    from harness.procs import Child, scheduling_argv, supervise, wgbench_argv
 
     common: list[str] = []
     if args.bus:
@@ -165,14 +165,7 @@ def _bench(args: argparse.Namespace) -> int:
     if args.allow_lan_multicast:
         common.append("--allow-lan-multicast")
     unit = ["--actuator", args.actuator] + (["--seed", str(args.seed)] if args.seed is not None else [])
-    unit += [
-        "--rt-priority",
-        str(args.rt_priority),
-        "--slice-us",
-        f"{args.slice_us:g}",
-        "--loop-every-ms",
-        f"{args.loop_every_ms:g}",
-    ]
+    unit += scheduling_argv(args.rt_priority, args.slice_us * 1e-6, args.loop_every_ms * 1e-3)
     children = [
         Child("emulator", wgbench_argv("emulator", *common, *unit, *(["--fault-injection"] * args.fault_injection))),
         Child("ecu", wgbench_argv("ecu", *common, *unit)),

@@ -39,7 +39,7 @@ from dbc.errors import BenchTimeoutError
 from harness.buses import TEST_GROUP, open_bus
 from harness.hil import TX as HIL_TX
 from harness.hil import HilNode
-from harness.procs import Child, Supervisor, wgbench_argv
+from harness.procs import Child, Supervisor, scheduling_argv, wgbench_argv
 from harness.realtime import DEFAULT_HOLD_S, DEFAULT_SLICE_S, DEFAULT_SPIN_S, RealtimeClock, quiet_gc, run_realtime
 from harness.rtnode import PHASE_S
 
@@ -152,14 +152,7 @@ async def measure(
     with tempfile.TemporaryDirectory(prefix="wgbench-perf-") as tmp:
         stats = {name: Path(tmp) / f"{name}.json" for name in ("emulator", "ecu")}
         common = ["--bus", bus_spec, "--seed", str(seed), "--spin-us", f"{spin_s * 1e6:g}"]
-        common += [
-            "--rt-priority",
-            str(rt_priority),
-            "--slice-us",
-            f"{slice_s * 1e6:g}",
-            "--loop-every-ms",
-            f"{hold_s * 1e3:g}",
-        ]
+        common += scheduling_argv(rt_priority, slice_s, hold_s)
         children = [Child(n, wgbench_argv(n, *common, "--stats-out", str(stats[n]))) for n in ("emulator", "ecu")]
         try:
             async with Supervisor(children, echo=False) as sup:
