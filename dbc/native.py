@@ -48,10 +48,10 @@ MODULES: tuple[str, ...] = (
     "ecu.diagnostics",
     "ecu.monitors",
     "ecu.app",
-    "harness.stats",
-    "harness.frames",
-    "harness.rx",
-    "harness.udpwire",
+    "harness.runtime.stats",
+    "harness.buses.frames",
+    "harness.runtime.rx",
+    "harness.buses.udpwire",
 )
 GROUP = "wgbench_native"  # mypyc's shared library: wgbench_native__mypyc
 ROOT = Path(__file__).resolve().parent.parent

@@ -14,7 +14,7 @@ simulated eq. (7); the fit of eq. (2) on a separate validation sequence
 half the duty distance between the up and the down branch.
 
 Everything here is pure: arrays in, parameters out.  Running the
-experiments on the bench is :mod:`harness.vacuum_id`.
+experiments on the bench is :mod:`harness.experiments.vacuum_id`.
 """
 
 from __future__ import annotations
@@ -126,8 +126,8 @@ def fit_time_constant(u_wg: Array, position_pct: Array, dt_s: float, fmap: Stati
     return float(math.exp(sol.x))
 
 
-# Identified on the emulator's nominal unit by :func:`harness.vacuum_id.identify`
-# (``python -m harness.vacuum_id``): ramps 0 -> 100 -> 0 % duty over 40 s each way
+# Identified on the emulator's nominal unit by :func:`harness.experiments.vacuum_id.identify`
+# (``python -m harness.experiments.vacuum_id``): ramps 0 -> 100 -> 0 % duty over 40 s each way
 # at 2000 rpm / 20 %, 2400 rpm / 30 % and 3000 rpm / 25 % throttle for f_wg, the
 # fig. 6 style duty-step sequence at 2400 rpm / 30 % for T_wg, rounded; eq. (2)
 # fit 84.5 % on the validation steps (the paper's fig. 7: 83.71 %).

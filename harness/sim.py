@@ -2,8 +2,8 @@
 
 All three nodes run on one event loop and talk over a python-can bus, every
 exchange a DBC frame: by default ``wgsim``, the in-process interface of
-:mod:`harness.simbus`, or python-can's ``virtual`` on request.  On a
-:class:`~harness.clock.SimEventLoop` time is simulated: no wall-clock sleep
+:mod:`harness.buses.simbus`, or python-can's ``virtual`` on request.  On a
+:class:`~harness.runtime.clock.SimEventLoop` time is simulated: no wall-clock sleep
 anywhere, and the same seed gives the same frames, byte for byte.
 
 Use it from async code (pytest-asyncio with the simulated-time loop policy)::
@@ -33,15 +33,15 @@ import can
 from dbc.codec import Codec, default_codec
 from dbc.errors import BenchError, ConfigError
 from ecu.app import Calibration, EcuConfig, Request
-from ecu.node import EcuNode
 from emulator.engine import Engine
-from emulator.node import EmulatorNode
 from emulator.unit import Unit, draw_unit
-from harness.clock import LoopClock, SimEventLoop
-from harness.hil import HilNode
-from harness.node import Lockstep, Node
-from harness.recording import Recorder
-from harness.trace import Trace
+from harness.analysis.recording import Recorder
+from harness.analysis.trace import Trace
+from harness.nodes.ecu import EcuNode
+from harness.nodes.emulator import EmulatorNode
+from harness.nodes.vehicle import HilNode
+from harness.runtime.clock import LoopClock, SimEventLoop
+from harness.runtime.drive import Lockstep, Node
 
 T = TypeVar("T")
 _channels = itertools.count(1)

@@ -1,10 +1,10 @@
 """Shared test configuration.
 
 Async tests run in **simulated time** by default: pytest-asyncio builds their
-loop with :class:`harness.clock.SimEventLoop`, so ``await asyncio.sleep(1)``
+loop with :class:`harness.runtime.clock.SimEventLoop`, so ``await asyncio.sleep(1)``
 or ``bench.run_for(1)`` costs CPU, not wall time, and is deterministic.
 Tests marked ``realtime`` get the real-time loop of the bench instead
-(:func:`harness.realtime.new_realtime_loop`: wall clock, microsecond timers).
+(:func:`harness.runtime.rtclock.new_realtime_loop`: wall clock, microsecond timers).
 """
 
 from __future__ import annotations
@@ -16,10 +16,10 @@ from typing import Any
 import pytest
 
 from dbc.errors import BusSetupError
-from harness import buses
-from harness.clock import SimEventLoop
-from harness.realtime import new_realtime_loop
-from harness.simbus import SimBus
+from harness.buses import factory as buses
+from harness.buses.simbus import SimBus
+from harness.runtime.clock import SimEventLoop
+from harness.runtime.rtclock import new_realtime_loop
 
 
 def pytest_asyncio_loop_factories(config: pytest.Config, item: pytest.Item) -> Mapping[str, Any]:

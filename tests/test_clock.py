@@ -7,9 +7,9 @@ import asyncio.base_events
 
 import pytest
 
-from harness import clock
-from harness.clock import LoopClock, SimEventLoop
-from harness.node import Lockstep, Node
+from harness.runtime import clock
+from harness.runtime.clock import LoopClock, SimEventLoop
+from harness.runtime.drive import Lockstep, Node
 
 
 class _Recorder(Node):

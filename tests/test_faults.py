@@ -10,7 +10,7 @@ import pytest
 from ecu.diagnostics import CONFIRMED, DtcId
 from ecu.monitors import Reaction
 from emulator.faults import FaultId
-from harness.faultmatrix import CASES, FaultCase, run_case
+from harness.experiments.faultmatrix import CASES, FaultCase, run_case
 from harness.sim import SimBench
 
 

@@ -12,7 +12,7 @@ import pytest
 from ecu.app import Mode
 from ecu.autofind import LearnState
 from emulator.unit import draw_unit
-from harness.scenarios import run_scenario
+from harness.experiments.scenarios import run_scenario
 from harness.sim import SimBench
 
 SEEDS = (1, 2, 3, 4, 5, 6)

@@ -3,7 +3,7 @@ retuning from ENG_Status, and the fallbacks.
 
 Ripple method: Command_Duty (one WG_Command per 1 ms) over a steady window after the step has
 settled (1.0-2.5 s after it), Welch spectrum with 0.5 s Hann segments, power within +-4 Hz of
-the pulsation frequency n_v N_e / 60 (:func:`harness.metrics.ripple_rms`).  Figures:
+the pulsation frequency n_v N_e / 60 (:func:`harness.analysis.metrics.ripple_rms`).  Figures:
 ``.venv/bin/pytest -q -s tests/test_features_pulsation.py``.
 """
 
@@ -16,8 +16,8 @@ import pytest
 
 from ecu.app import EcuApp, EcuConfig
 from ecu.pulsation import PulsationParams, f_cutoff
-from harness.metrics import ripple_rms
-from harness.scenarios import FIG14_SPEC, ScenarioResult, run_scenario
+from harness.analysis.metrics import ripple_rms
+from harness.experiments.scenarios import FIG14_SPEC, ScenarioResult, run_scenario
 from harness.sim import SimBench
 
 P = PulsationParams()

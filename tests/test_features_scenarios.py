@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from harness.analysis.plot import plot_run
 from harness.cli import main
-from harness.plot import plot_run
-from harness.scenarios import FIG14_SPEC, SCENARIOS, run_scenario
+from harness.experiments.scenarios import FIG14_SPEC, SCENARIOS, run_scenario
 
 FEATURE_SCENARIOS = (
     "fig11",

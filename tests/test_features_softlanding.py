@@ -15,7 +15,7 @@ from ecu.app import EcuConfig
 from ecu.electric import ElectricControllerParams
 from ecu.softlanding import SeatPhase
 from emulator.electric import ElectricParams
-from harness.scenarios import ScenarioResult, run_scenario
+from harness.experiments.scenarios import ScenarioResult, run_scenario
 from harness.sim import SimBench
 
 SEEDS = (1, 2, 3)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import can
 import pytest
 
-from harness.frames import SLOTS, data_frame, received_copy, tx_frame
+from harness.buses.frames import SLOTS, data_frame, received_copy, tx_frame
 
 
 def _slots(msg: can.Message) -> dict[str, object]:

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from dbc import default_codec
 from dbc.e2e import e2e_crc
-from harness.fuzz import _Bench, fuzz
+from harness.experiments.fuzz import _Bench, fuzz
 
 CODEC = default_codec()
 KNOWN_IDS = sorted(CODEC.by_id)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ecu.model import continuous_model, zoh
-from harness.ident import TS, identify, simulate
+from harness.experiments.ident import TS, identify, simulate
 
 
 def test_simulate_equals_the_state_space_recursion() -> None:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dbc.errors import ConfigError
-from harness.metrics import StepSpec, model_fit, step_metrics
+from harness.analysis.metrics import StepSpec, model_fit, step_metrics
 
 
 def test_first_order_step_has_textbook_metrics() -> None:

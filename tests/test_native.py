@@ -26,8 +26,8 @@ CHILD = """
 import json, sys
 from pathlib import Path
 from dbc import native
-from harness.faultmatrix import CASES, run_case
-from harness.scenarios import run_scenario
+from harness.experiments.faultmatrix import CASES, run_case
+from harness.experiments.scenarios import run_scenario
 out = Path(sys.argv[1])
 for name in sys.argv[2].split(","):
     run_scenario(name, seed=3, record=out / f"{name}.log")
@@ -36,7 +36,7 @@ for i, case in enumerate(CASES):
 # the udp_multicast wire path on frames of every shape, and on corrupted datagrams
 import random
 import can
-from harness import udpwire
+from harness.buses import udpwire
 rng = random.Random(5)
 lines = []
 for _ in range(3000):

@@ -27,11 +27,11 @@ from dbc.e2e import E2EStatus
 from ecu.diagnostics import DtcId
 from emulator.faults import FaultId
 from emulator.unit import draw_unit
-from harness import buses
-from harness.hil import HilNode
-from harness.node import Node
-from harness.procs import wgbench_argv
-from harness.realtime import RealtimeClock
+from harness.buses import factory as buses
+from harness.nodes.vehicle import HilNode
+from harness.realtime.procs import wgbench_argv
+from harness.runtime.drive import Node
+from harness.runtime.rtclock import RealtimeClock
 
 pytestmark = [pytest.mark.multiproc, pytest.mark.realtime]
 

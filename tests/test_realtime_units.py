@@ -19,16 +19,16 @@ import pytest
 from dbc.codec import default_codec
 from dbc.errors import BusSetupError, ConfigError
 from emulator.engine import Engine
-from emulator.node import EmulatorNode
 from emulator.unit import draw_unit
-from harness import buses
-from harness.busload import bus_load, frame_bits
-from harness.clock import LoopClock
-from harness.monitor import SignalTable
-from harness.node import BusPort, Node, first_deadline, run_lockstep
-from harness.profile import Step, parse_json_profile, parse_profile
-from harness.realtime import RealtimeClock, new_realtime_loop
-from harness.rtnode import ecu_calibration
+from harness.analysis.busload import bus_load, frame_bits
+from harness.buses import factory as buses
+from harness.nodes.demand_profile import Step, parse_json_profile, parse_profile
+from harness.nodes.emulator import EmulatorNode
+from harness.realtime.monitor import SignalTable
+from harness.realtime.process import ecu_calibration
+from harness.runtime.clock import LoopClock
+from harness.runtime.drive import BusPort, Node, first_deadline, run_lockstep
+from harness.runtime.rtclock import RealtimeClock, new_realtime_loop
 
 # --- --bus specs and the udp_multicast safety rule ------------------------------------
 
@@ -211,7 +211,7 @@ def _kernel_at_least(major: int, minor: int) -> bool:
 @pytest.mark.parametrize(("slice_us", "granted"), [(100, "0.1 ms slice"), (2000, "2 ms slice"), (0, None)])
 def test_fair_scheduler_slice(slice_us: int, granted: str | None) -> None:
     # in a child process: the scheduling of the test process itself stays as it is
-    code = f"from harness.realtime import apply_scheduling; print(apply_scheduling(0, {slice_us} * 1e-6))"
+    code = f"from harness.runtime.rtclock import apply_scheduling; print(apply_scheduling(0, {slice_us} * 1e-6))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
     got = out.stdout.strip()
     if granted is None or not (_kernel_at_least(6, 12) and platform.machine() in ("x86_64", "aarch64")):
@@ -400,10 +400,10 @@ def test_realtime_commands_refuse_a_lan_route_in_one_line(
 _SERVE_FAILING = """
 import time
 from dbc.codec import default_codec
-from harness.node import BusPort, Node
-from harness.realtime import RealtimeClock, run_realtime
-from harness.rtnode import serve_node
-from harness.rtnode import NodeFailedError
+from harness.runtime.drive import BusPort, Node
+from harness.runtime.rtclock import RealtimeClock, run_realtime
+from harness.realtime.process import serve_node
+from harness.realtime.process import NodeFailedError
 
 class Failing(Node):
     name = "failing"

@@ -7,9 +7,9 @@ import asyncio
 import numpy as np
 import pytest
 
-from harness.clock import in_simulated_time
-from harness.metrics import step_metrics
-from harness.scenarios import FIG14_SPEC, run_scenario
+from harness.analysis.metrics import step_metrics
+from harness.experiments.scenarios import FIG14_SPEC, run_scenario
+from harness.runtime.clock import in_simulated_time
 from harness.sim import SimBench
 
 

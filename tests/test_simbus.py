@@ -5,7 +5,7 @@ from __future__ import annotations
 import can
 import pytest
 
-from harness.scenarios import run_scenario
+from harness.experiments.scenarios import run_scenario
 
 
 def _exchange(interface: str) -> list[tuple[str, int, bytes, float]]:

@@ -19,10 +19,10 @@ import pytest
 from can.interfaces.udp_multicast import UdpMulticastBus
 
 from dbc.codec import default_codec
-from harness import buses
-from harness.node import BusPort
-from harness.rtfloor import STAGES, measure_floor
-from harness.udpbus import SENT_MEMORY, LoopbackUdpMulticastBus
+from harness.buses import factory as buses
+from harness.buses.udp import SENT_MEMORY, LoopbackUdpMulticastBus
+from harness.perf.floor import STAGES, measure_floor
+from harness.runtime.drive import BusPort
 
 _ports = itertools.count(43500)
 

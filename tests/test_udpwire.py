@@ -9,8 +9,8 @@ import can
 import pytest
 from can.interfaces.udp_multicast.utils import pack_message, unpack_message
 
-from harness import udpwire
-from harness.frames import SLOTS, tx_frame
+from harness.buses import udpwire
+from harness.buses.frames import SLOTS, tx_frame
 
 
 def _slots(msg: can.Message) -> dict[str, object]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from ecu import vacuum
-from harness.vacuum_id import STEP_POINT, identify
+from harness.experiments.vacuum_id import STEP_POINT, identify
 
 
 @pytest.fixture(scope="module")

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from harness.cli import main as wgbench
-from harness.scenarios import SCENARIOS, VACUUM_LAMBDAS, run_scenario
-from harness.vacuum_figures import StepFigures, figures, names
+from harness.experiments.scenarios import SCENARIOS, VACUUM_LAMBDAS, run_scenario
+from harness.experiments.vacuum_figures import StepFigures, figures, names
 
 
 @cache

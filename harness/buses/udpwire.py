@@ -1,0 +1,244 @@
+"""python-can's udp_multicast wire format, for the frames a node sends every millisecond.
+
+python-can sends each frame as one datagram: a msgpack map of the
+Message's eleven fields (:func:`can.interfaces.udp_multicast.utils.pack_message`)
+and builds each received one with ``Message(check=True, **fields)``.  Both
+go through a dict and Python-level validation, which at 1 kHz is a visible
+share of a node's CPU.  For the common frame -- a classic data frame, no
+channel, every flag a real bool -- the map's layout is fixed apart from the
+timestamp, the ID, the DLC and the data, so :func:`encode` writes it
+straight and :func:`decode` reads it at known offsets.
+
+Anything else (FD, remote or error frames, a channel, another msgpack
+encoding, a different python-can field set) gives ``None``, and the caller
+uses the library.  The library stays the reference: at import
+:data:`ENABLED` is set only if :func:`encode` reproduces ``pack_message``
+byte for byte on probe frames, and the tests compare both directions with
+the library on random and corrupted datagrams.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import struct
+from typing import cast
+
+import can
+from can.interfaces.udp_multicast.bus import SO_TIMESTAMPNS
+from can.interfaces.udp_multicast.utils import pack_message, unpack_message
+
+from harness.buses.frames import data_frame
+
+_DOUBLE = struct.Struct(">d")
+_TIMESPEC = struct.Struct("@ll")
+_DONTWAIT: int = getattr(socket, "MSG_DONTWAIT", 0)
+
+# msgpack: fixmap of 11, then fixstr keys (0xa0 | length) in pack_message's order
+_HEAD = b"\x8b\xa9timestamp\xcb"  # + float64
+_K_ID = b"\xaearbitration_id"  # + uint
+_K_EXT = b"\xaeis_extended_id"  # + bool
+_MID = b"\xafis_remote_frame\xc2\xaeis_error_frame\xc2\xa7channel\xc0\xa3dlc"  # + fixint DLC
+_K_DATA = b"\xa4data\xc4"  # bin 8: + length byte + bytes
+_TAIL = b"\xa5is_fd\xc2\xaebitrate_switch\xc2\xb5error_state_indicator\xc2"
+_FALSE, _TRUE = 0xC2, 0xC3
+_T_ID = len(_HEAD) + 8  # offset of the arbitration_id key
+
+
+def _uint(value: int) -> bytes:
+    """msgpack's shortest encoding of an unsigned int below 2**32."""
+    if value < 0x80:
+        return bytes((value,))
+    if value < 0x100:
+        return bytes((0xCC, value))
+    if value < 0x10000:
+        return b"\xcd" + value.to_bytes(2, "big")
+    return b"\xce" + value.to_bytes(4, "big")
+
+
+def encode(msg: can.Message) -> bytes | None:
+    """``pack_message(msg)`` for a classic data frame without a channel; None for any other message."""
+    if not ENABLED:
+        return None
+    # read untyped: a compiled build would convert to the annotated types (an int timestamp to a
+    # float), and the library packs what the attributes really hold (an int as a msgpack int)
+    ts: object = getattr(msg, "timestamp")  # noqa: B009
+    ext: object = getattr(msg, "is_extended_id")  # noqa: B009
+    data: object = getattr(msg, "data")  # noqa: B009
+    fid: object = getattr(msg, "arbitration_id")  # noqa: B009
+    dlc: object = getattr(msg, "dlc")  # noqa: B009
+    if (
+        type(ts) is not float
+        or type(fid) is not int
+        or (ext is not True and ext is not False)
+        or getattr(msg, "is_remote_frame") is not False  # noqa: B009
+        or getattr(msg, "is_error_frame") is not False  # noqa: B009
+        or getattr(msg, "channel") is not None  # noqa: B009
+        or getattr(msg, "is_fd") is not False  # noqa: B009
+        or getattr(msg, "bitrate_switch") is not False  # noqa: B009
+        or getattr(msg, "error_state_indicator") is not False  # noqa: B009
+        or type(data) is not bytearray
+        or type(dlc) is not int
+    ):
+        return None
+    payload = cast(bytearray, data)
+    ident = cast(int, fid)
+    if not 0 <= ident < 0x20000000 or dlc != len(payload) or len(payload) > 8:
+        return None
+    return b"".join(
+        (
+            _HEAD,
+            _DOUBLE.pack(ts),
+            _K_ID,
+            _uint(ident),
+            _K_EXT,
+            b"\xc3" if ext else b"\xc2",
+            _MID,
+            bytes((len(payload),)),
+            _K_DATA,
+            bytes((len(payload),)),
+            payload,
+            _TAIL,
+        )
+    )
+
+
+def decode(datagram: bytes, timestamp: float) -> can.Message | None:
+    """``unpack_message(datagram, replace={"timestamp": timestamp}, check=True)`` for a datagram
+    :func:`encode` could have written; None for any other datagram, valid or not.
+
+    Never raises: whatever is not exactly that layout is left to the library.
+    """
+    if not ENABLED or not datagram.startswith(_HEAD) or not datagram.startswith(_K_ID, _T_ID):
+        return None
+    if timestamp < 0.0 or not math.isfinite(timestamp):
+        return None  # the library refuses it: let it say so
+    pos = _T_ID + len(_K_ID)
+    n = len(datagram)
+    if pos >= n:
+        return None
+    first = datagram[pos]
+    if first < 0x80:
+        fid = first
+        pos += 1
+    elif first == 0xCC and pos + 2 <= n:
+        fid = datagram[pos + 1]
+        pos += 2
+    elif first == 0xCD and pos + 3 <= n:
+        fid = int.from_bytes(datagram[pos + 1 : pos + 3], "big")
+        pos += 3
+    elif first == 0xCE and pos + 5 <= n:
+        fid = int.from_bytes(datagram[pos + 1 : pos + 5], "big")
+        pos += 5
+    else:
+        return None
+    if not datagram.startswith(_K_EXT, pos):
+        return None
+    pos += len(_K_EXT)
+    if pos >= n:
+        return None
+    flag = datagram[pos]
+    if flag == _TRUE:
+        ext = True
+        if fid >= 0x20000000:
+            return None
+    elif flag == _FALSE:
+        ext = False
+        if fid >= 0x800:
+            return None
+    else:
+        return None
+    pos += 1
+    if not datagram.startswith(_MID, pos):
+        return None
+    pos += len(_MID)
+    if pos >= n:
+        return None
+    dlc = datagram[pos]
+    if dlc > 8 or not datagram.startswith(_K_DATA, pos + 1):
+        return None
+    pos += 1 + len(_K_DATA)
+    if pos >= n or datagram[pos] != dlc:
+        return None
+    start = pos + 1
+    end = start + dlc
+    if n != end + len(_TAIL) or not datagram.startswith(_TAIL, end):
+        return None
+    return data_frame(timestamp, fid, ext, bytearray(datagram[start:end]))
+
+
+class Reader:
+    """Reads a udp_multicast bus's socket without waiting, as python-can's receive does.
+
+    :meth:`poll` is every node's per-tick read of
+    :class:`~harness.buses.udp.LoopbackUdpMulticastBus` (Linux: the kernel's
+    ``SO_TIMESTAMPNS`` stamps each datagram).  A datagram in ``sent`` is this
+    bus's own echo: removed from ``sent``, counted in :attr:`own_dropped`,
+    skipped.  The checks and errors are python-can's
+    (``GeneralPurposeUdpMulticastBus.recv`` and ``UdpMulticastBus._recv_internal``).
+    """
+
+    def __init__(self, sock: socket.socket, max_buffer: int, ancillary_size: int, fd: bool) -> None:
+        self.sock = sock
+        self.max_buffer = max_buffer
+        self.ancillary_size = ancillary_size
+        self.fd = fd
+        self.sent: dict[bytes, None] = {}
+        self.own_dropped = 0
+
+    def poll(self) -> can.Message | None:
+        """The next message waiting on the socket; None when none is."""
+        while True:
+            try:
+                data, ancillary, _flags, _addr = self.sock.recvmsg(self.max_buffer, self.ancillary_size, _DONTWAIT)
+            except BlockingIOError:
+                return None
+            except OSError as exc:
+                raise can.CanOperationError(f"Failed to receive from IP/UDP socket: {exc}") from exc
+            sent = self.sent
+            if sent and data in sent:
+                del sent[data]
+                self.own_dropped += 1
+                continue
+            if len(ancillary) != 1 or ancillary[0][0] != socket.SOL_SOCKET or ancillary[0][1] != SO_TIMESTAMPNS:
+                raise can.CanOperationError("received control message type that was not requested")
+            seconds, nanoseconds = _TIMESPEC.unpack(ancillary[0][2])
+            if nanoseconds >= 1_000_000_000:
+                raise can.CanOperationError(f"Timestamp nanoseconds field was out of range: {nanoseconds}")
+            timestamp = seconds + nanoseconds * 1.0e-9
+            msg = decode(data, timestamp)
+            if msg is not None:
+                return msg
+            try:
+                msg = unpack_message(data, replace={"timestamp": timestamp}, check=True)
+            except Exception as exc:
+                raise can.CanOperationError("could not unpack received message") from exc
+            if msg.is_fd and not self.fd:
+                continue  # an FD frame on a classic bus: not delivered (as python-can does)
+            return msg
+
+
+def _probes() -> list[can.Message]:
+    out = []
+    for fid, ext in ((0x000, False), (0x07F, False), (0x080, False), (0x0FF, False), (0x100, False), (0x7FF, False)):
+        out.append(can.Message(timestamp=1234.5678, arbitration_id=fid, is_extended_id=ext, data=b"\x01\x02"))
+    for fid in (0x800, 0xFFFF, 0x10000, 0x1FFFFFFF):
+        out.append(can.Message(timestamp=0.0, arbitration_id=fid, is_extended_id=True, data=bytes(range(8))))
+    out.append(can.Message(timestamp=0.25, arbitration_id=0x123, is_extended_id=False, data=b""))
+    return out
+
+
+def _self_check() -> bool:
+    """Whether :func:`encode` writes what this python-can's ``pack_message`` writes."""
+    global ENABLED
+    ENABLED = True
+    try:
+        return all(encode(m) == pack_message(m) for m in _probes())
+    except Exception:  # a python-can whose fields differ: the library path only
+        return False
+    finally:
+        ENABLED = False
+
+
+ENABLED: bool = False
+ENABLED = _self_check()

@@ -1,0 +1,137 @@
+"""The harness's own bus participant: plays the vehicle side and records.
+
+Every 10 ms it sends WG_Demand with the current demand; HIL_EngineCmd goes
+out on every change of the operating point and every 100 ms.  Every frame it
+sees or sends is handed to the recorder (:class:`harness.analysis.recording.Recorder`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import can
+
+from dbc.codec import Codec
+from dbc.errors import ConfigError
+from harness.analysis.recording import Recorder
+from harness.runtime.clock import Clock
+from harness.runtime.drive import BusPort, Node
+
+RX = (
+    "ECU_Status",
+    "ECU_Learn",
+    "ECU_Dtc",
+    "ECU_RxStats",
+    "ECU_LoopStats",
+    "ENG_Status",
+    "HIL_Truth",
+    "HIL_TruthAux",
+    "HIL_FaultStatus",
+    "ACT_LoopStats",
+)
+TX = ("WG_Demand", "HIL_EngineCmd", "HIL_FaultInject")
+
+
+class HilNode(Node):
+    """Vehicle side: demand, engine operating point, fault requests; records everything."""
+
+    name = "hil"
+    period_s = 0.01
+
+    def __init__(self, clock: Clock, bus_port: BusPort, recorder: Recorder | None = None, phase_s: float = 0.0) -> None:
+        super().__init__(clock, bus_port, phase_s)
+        self.recorder = recorder
+        self.demand_mode = 0
+        self.demand_pct = 0.0
+        self.demand_duty_pct = 50.0
+        self.request = 0
+        self._engine: tuple[float, float, float] | None = None
+        self._faults: list[dict[str, float]] = []
+        self._engine_dirty = False
+        self.latest: dict[str, dict[str, float]] = {}
+
+    @staticmethod
+    def make_port(bus: can.BusABC, codec: Codec, recorder: Recorder | None = None) -> BusPort:
+        """The bus port with this node's receive and transmit sets, tapped by ``recorder``."""
+        tap = recorder.on_message if recorder is not None else None
+        return BusPort(bus, codec, RX, TX, tap=tap, max_rx_per_poll=4096)
+
+    # --- what a test or the CLI asks for --------------------------------------
+    def set_demand(self, position_pct: float) -> None:
+        """Closed-loop position demand."""
+        _check(position_pct, 0.0, 100.0, "demand position %")
+        self.demand_mode, self.demand_pct = 1, position_pct
+
+    def set_open_loop(self, duty_pct: float) -> None:
+        """Open-loop duty demand (identification)."""
+        _check(duty_pct, 0.0, 100.0, "open-loop duty %")
+        self.demand_mode, self.demand_duty_pct = 2, duty_pct
+
+    def set_standby(self) -> None:
+        """No control: the ECU de-energises the actuator."""
+        self.demand_mode = 0
+
+    def set_engine(self, speed_rpm: float, throttle_pct: float, ramp_rpm_s: float = 0.0) -> None:
+        """New engine operating point (sent with the next tick)."""
+        _check(speed_rpm, 0.0, 16383.75, "engine speed rpm")
+        _check(throttle_pct, 0.0, 100.0, "throttle %")
+        _check(ramp_rpm_s, 0.0, 65535.0, "ramp rpm/s")
+        self._engine = (speed_rpm, throttle_pct, ramp_rpm_s)
+        self._engine_dirty = True
+
+    def inject(
+        self, fault_id: int, *, mode: int = 0, param: float = 0.0, duration_s: float = 0.0, action: int = 1
+    ) -> None:
+        """Queue a HIL_FaultInject request (sent with the next tick); duration 0 = until cleared."""
+        _check(param, -327.68, 327.67, "fault parameter")
+        _check(duration_s, 0.0, 65.535, "fault duration s")
+        self._faults.append(
+            {
+                "Fault_Action": action,
+                "Fault_Id": int(fault_id),
+                "Fault_Mode": mode,
+                "Fault_Param": round(param * 100) / 100,
+                "Fault_Duration": round(duration_s * 1000),
+            }
+        )
+
+    def clear_faults(self) -> None:
+        """Queue a CLEAR_ALL request."""
+        self.inject(0, action=2)
+
+    def send_request(self, request: int) -> None:
+        """Send Demand_Request once (1 AUTOFIND, 2 CLEAR_DTC, 3 RESET_STATS) in the next WG_Demand."""
+        _check(request, 0, 3, "demand request")
+        self.request = request
+
+    def tick(self, now: float) -> None:
+        for frame in self.port.poll():
+            self.latest[frame.name or ""] = dict(frame.signals)
+        port = self.port
+        port.send(
+            "WG_Demand",
+            {
+                "Demand_Mode": self.demand_mode,
+                "Demand_Position": self.demand_pct,
+                "Demand_Request": self.request,
+                "Demand_Duty": round(self.demand_duty_pct * 2) / 2,
+            },
+            now,
+        )
+        self.request = 0
+        for values in self._faults:
+            port.send("HIL_FaultInject", values, now)
+        self._faults.clear()
+        if self._engine is not None and (self._engine_dirty or self.k % 10 == 0):
+            speed, throttle, ramp = self._engine
+            port.send(
+                "HIL_EngineCmd",
+                {"EngineCmd_Speed": speed, "EngineCmd_RampRate": ramp, "EngineCmd_Throttle": round(throttle * 2) / 2},
+                now,
+            )
+            self._engine_dirty = False
+
+
+def _check(value: float, low: float, high: float, what: str) -> None:
+    if not (math.isfinite(value) and low <= value <= high):
+        raise ConfigError(f"{what} must be within [{low}, {high}], got {value}")
