@@ -31,37 +31,30 @@ from typing import Any, TypeVar
 import can
 
 from dbc.codec import Codec, default_codec
-from dbc.errors import BenchError, ConfigError
+from dbc.errors import ConfigError
 from ecu.app import Calibration, EcuConfig, Request
+from ecu.step import EcuStep
 from emulator.engine import Engine
+from emulator.step import EmulatorStep
 from emulator.unit import Unit, draw_unit
 from harness.analysis.recording import Recorder
 from harness.analysis.trace import Trace
-from harness.nodes.ecu import EcuNode
-from harness.nodes.emulator import EmulatorNode
-from harness.nodes.vehicle import HilNode
+from harness.errors import LearnTimeoutError, NodeFailedError
+from harness.nodes import wiring
+from harness.nodes.vehicle import VehicleStep
 from harness.runtime.clock import LoopClock, SimEventLoop
 from harness.runtime.drive import Lockstep, Node
 
+__all__ = ["CALIBRATIONS", "LearnTimeoutError", "NodeFailedError", "SimBench", "run_in_sim_time"]
+
 T = TypeVar("T")
 _channels = itertools.count(1)
-
-# the harness ticks half-way through a 1 ms period, after emulator and ECU
-PHASE_HIL_S = 0.0005
 
 # how the ECU knows the unit's end stops: "eol" the unit's end-of-line sheet
 # (the default: the paper's fig. 14-16 runs start calibrated), "nominal" the
 # drawing's values, "autofind" nothing stored, the ECU learns them at
 # start-up (eq. 14; :meth:`SimBench.until_learned` waits for it)
 CALIBRATIONS = ("eol", "nominal", "autofind")
-
-
-class NodeFailedError(BenchError):
-    """A node's task ended with an exception during a run."""
-
-
-class LearnTimeoutError(BenchError, TimeoutError):
-    """The ECU's end-stop find did not end in time."""
 
 
 class SimBench:
@@ -107,12 +100,13 @@ class SimBench:
         )
         self.recorder = Recorder(record, keep=keep_frames)
         self._buses: list[can.BusABC] = []
-        self.nodes: list[Node] = []
+        self.nodes: dict[str, Node] = {}  # by name (harness.nodes.wiring.NODES), each with its bus port
         self._drivers: list[Lockstep | Node] = []
         self._failure_reported = False
-        self.emulator: EmulatorNode
-        self.ecu: EcuNode
-        self.hil: HilNode
+        # the nodes' steps: what a scenario reads and drives
+        self.emulator: EmulatorStep
+        self.ecu: EcuStep
+        self.vehicle: VehicleStep
         self._trace: Trace | None = None
         self.channel = ""  # the in-process bus channel, known once entered
 
@@ -129,9 +123,8 @@ class SimBench:
         channel = self.channel = f"wgsim-{next(_channels)}"
         codec = self.codec
         engine = Engine(speed_rpm=self._engine0[0], throttle_pct=self._engine0[1])
-        self.emulator = EmulatorNode(
-            clock,
-            EmulatorNode.make_port(self._bus(channel), codec),
+        self.emulator = wiring.emulator_step(
+            codec,
             self.unit,
             actuator=self.actuator,
             noise_seed=self.seed or 0,
@@ -139,14 +132,19 @@ class SimBench:
             engine=engine,
             fault_injection=self.fault_injection,
         )
-        self.ecu = EcuNode(clock, EcuNode.make_port(self._bus(channel), codec), self.ecu_config)
-        self.hil = HilNode(
-            clock, HilNode.make_port(self._bus(channel), codec, self.recorder), self.recorder, PHASE_HIL_S
-        )
-        self.hil.set_engine(*self._engine0)
-        # emulator then ECU in each 1 ms period: sensor sample, then the controller
-        self._drivers = [Lockstep(clock, [self.emulator, self.ecu], 0.001, name="plant+ecu"), self.hil]
-        self.nodes = [self.emulator, self.ecu, self.hil]
+        self.ecu = wiring.ecu_step(codec, self.ecu_config)
+        self.vehicle = wiring.vehicle_step(codec)
+        self.vehicle.set_engine(*self._engine0)
+        taps = {"vehicle": self.recorder.on_message}
+        self.nodes = {
+            step.name: wiring.node_for(step, clock, self._bus(channel), codec, realtime=False, tap=taps.get(step.name))
+            for step in (self.emulator, self.ecu, self.vehicle)
+        }
+        lockstep = [self.nodes[name] for name in wiring.SIM_LOCKSTEP]
+        others = [node for name, node in self.nodes.items() if name not in wiring.SIM_LOCKSTEP]
+        period, phase = lockstep[0].period_s, lockstep[0].phase_s
+        self._drivers = [Lockstep(clock, lockstep, period, phase, name="+".join(wiring.SIM_LOCKSTEP))]
+        self._drivers += others
         for driver in self._drivers:
             await driver.__aenter__()
         return self
@@ -185,19 +183,19 @@ class SimBench:
 
     def demand(self, position_pct: float) -> None:
         """Closed-loop position demand (sent in the next WG_Demand)."""
-        self.hil.set_demand(position_pct)
+        self.vehicle.set_demand(position_pct)
 
     def open_loop(self, duty_pct: float) -> None:
         """Open-loop duty (identification runs)."""
-        self.hil.set_open_loop(duty_pct)
+        self.vehicle.set_open_loop(duty_pct)
 
     def standby(self) -> None:
         """Position control off."""
-        self.hil.set_standby()
+        self.vehicle.set_standby()
 
     def request_autofind(self) -> None:
         """Ask the ECU to learn the end stops again (Demand_Request AUTOFIND in the next WG_Demand)."""
-        self.hil.send_request(Request.AUTOFIND)
+        self.vehicle.send_request(Request.AUTOFIND)
 
     async def until_learned(self, timeout_s: float = 10.0) -> float:
         """Wait until no end-stop find is pending or running; returns the bench time it ended.
@@ -214,7 +212,7 @@ class SimBench:
 
     def engine(self, speed_rpm: float, throttle_pct: float, ramp_rpm_s: float = 0.0) -> None:
         """Engine operating point (sent in the next HIL_EngineCmd)."""
-        self.hil.set_engine(speed_rpm, throttle_pct, ramp_rpm_s)
+        self.vehicle.set_engine(speed_rpm, throttle_pct, ramp_rpm_s)
 
     @property
     def now(self) -> float:

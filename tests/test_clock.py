@@ -12,9 +12,18 @@ from harness.runtime.clock import LoopClock, SimEventLoop
 from harness.runtime.drive import Lockstep, Node
 
 
+class _Idle:
+    """A step that is never called: these nodes' own ``tick`` replaces the bus round."""
+
+    name, period_s, rx, tx = "counter", 0.001, (), ()
+
+    def step(self, *args: object) -> list[tuple[int, bytes]]:
+        return []
+
+
 class _Recorder(Node):
     def __init__(self, c: LoopClock, log: list[tuple[str, float]]) -> None:
-        super().__init__(c, None)  # type: ignore[arg-type]  # no bus: the tick only records its time
+        super().__init__(_Idle(), c, None)  # type: ignore[arg-type]  # no bus: the tick only records its time
         self.log = log
 
     def tick(self, now: float) -> None:

@@ -29,7 +29,7 @@ async def test_injection_is_refused_unless_the_emulator_allows_it() -> None:
     async with SimBench(seed=1, start_pct=50.0, fault_injection=False) as bench:
         bench.demand(50.0)
         await bench.run_for(0.2)
-        bench.hil.inject(int(FaultId.SENSOR_SHORT_GND))
+        bench.vehicle.inject(int(FaultId.SENSOR_SHORT_GND))
         await bench.run_for(0.3)
         assert bench.emulator.faults.refused == 1 and not bench.emulator.faults.active
         _, refused = bench.trace.signal("FaultStatus_Refused")
@@ -45,7 +45,7 @@ async def test_dtc_frames_carry_the_iso_status_and_clear_on_request() -> None:
     async with SimBench(seed=2, start_pct=50.0, fault_injection=True) as bench:
         bench.demand(50.0)
         await bench.run_for(0.3)
-        bench.hil.inject(int(FaultId.SENSOR_SHORT_SUPPLY), duration_s=0.2)
+        bench.vehicle.inject(int(FaultId.SENSOR_SHORT_SUPPLY), duration_s=0.2)
         await bench.run_for(0.6)
         _, v = bench.trace.message("ECU_Dtc")
         rows = v["Dtc_Index"] == int(DtcId.SENSOR_RANGE_HIGH)
@@ -56,7 +56,7 @@ async def test_dtc_frames_carry_the_iso_status_and_clear_on_request() -> None:
         assert not dtc.failed and dtc.status & CONFIRMED
         _, mode = bench.trace.window("Status_Mode", 0.85, 0.9)
         assert set(mode) == {3.0}  # POSITION_CONTROL again
-        bench.hil.send_request(2)  # CLEAR_DTC
+        bench.vehicle.send_request(2)  # CLEAR_DTC
         await bench.run_for(0.05)
         assert not bench.ecu.app.monitors.any_confirmed
         _, confirmed = bench.trace.window("Status_DtcConfirmed", bench.now - 0.02, bench.now)
@@ -78,7 +78,7 @@ async def test_no_false_dtc_in_15_minutes_of_nominal_running(rpm: float, throttl
                 d.id.name for d in monitors.dtcs.values() if d.status & CONFIRMED
             ]
         assert bench.now == pytest.approx(900.0, abs=0.01)
-        assert bench.ecu.port.stats.counters("WG_Feedback").errors == 0
+        assert bench.nodes["ecu"].port.stats.counters("WG_Feedback").errors == 0
 
 
 @pytest.mark.asyncio
@@ -89,7 +89,7 @@ async def test_babbling_node_at_full_bus_rate_is_counted_and_control_goes_on() -
     async with SimBench(seed=1, start_pct=50.0, fault_injection=True, keep_frames=False) as bench:
         bench.demand(50.0)
         await bench.run_for(0.5)
-        bench.hil.inject(int(FaultId.BABBLING_NODE), param=4.0)
+        bench.vehicle.inject(int(FaultId.BABBLING_NODE), param=4.0)
         await bench.run_for(0.5)
         tracemalloc.start()
         try:
@@ -100,7 +100,7 @@ async def test_babbling_node_at_full_bus_rate_is_counted_and_control_goes_on() -
             grown = tracemalloc.get_traced_memory()[0] - before
         finally:
             tracemalloc.stop()
-        stats = bench.ecu.port.stats
+        stats = bench.nodes["ecu"].port.stats
         assert stats.unknown_id == pytest.approx(4 * 2500, rel=0.01)  # every flood frame seen and counted
         assert stats.dropped_overflow == 0
         # what waits for a node is at most what one of its periods brings (the harness polls every 10 ms)
@@ -117,8 +117,14 @@ async def test_the_actuator_de_energises_itself_when_commands_stop() -> None:
     async with SimBench(seed=1, start_pct=60.0) as bench:
         bench.demand(60.0)
         await bench.run_for(0.5)
-        ecu = bench.ecu
-        ecu.tick = lambda now: ecu.port.poll() and None  # type: ignore[method-assign]  # the ECU falls silent
+
+        class Silent:  # the ECU falls silent: it still reads the bus, it sends nothing
+            name, period_s, rx, tx = "ecu", 0.001, bench.ecu.rx, bench.ecu.tx
+
+            def step(self, *args: object) -> list[tuple[int, bytes]]:
+                return []
+
+        bench.nodes["ecu"].step = Silent()
         t_stop = bench.now
         await bench.run_for(1.5)
         t, timeout = bench.trace.signal("Feedback_CommandTimeout")

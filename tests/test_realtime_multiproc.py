@@ -28,9 +28,8 @@ from ecu.diagnostics import DtcId
 from emulator.faults import FaultId
 from emulator.unit import draw_unit
 from harness.buses import factory as buses
-from harness.nodes.vehicle import HilNode
+from harness.nodes import wiring
 from harness.realtime.procs import wgbench_argv
-from harness.runtime.drive import Node
 from harness.runtime.rtclock import RealtimeClock
 
 pytestmark = [pytest.mark.multiproc, pytest.mark.realtime]
@@ -135,15 +134,14 @@ async def test_step_80_then_25_across_processes(nodes: Procs, bus_spec: str) -> 
     feedback = Feedback(SEED)
     bus = buses.open_bus(bus_spec)
     clock = RealtimeClock()
-    port = HilNode.make_port(bus, default_codec())
-    port.tap = feedback.on_message
-    hil: Node = HilNode(clock, port)
+    codec = default_codec()
+    vehicle = wiring.vehicle_step(codec)
     try:
-        async with hil:
+        async with wiring.node_for(vehicle, clock, bus, codec, realtime=True, tap=feedback.on_message):
             await _until(lambda: {"WG_Feedback", "ECU_Status"} <= feedback.seen, 30.0, "emulator and ECU frames")
             for demand in (80.0, 25.0):
                 t0 = time.time()  # udp_multicast stamps frames with the wall clock
-                hil.set_demand(demand)  # type: ignore[attr-defined]
+                vehicle.set_demand(demand)
                 await _until(lambda d=demand, t=t0: feedback.settled_after(t, d) is not None, 5.0, f"{demand} %")
                 took = feedback.settled_after(t0, demand)
                 assert took is not None and took < 1.0, f"{demand} %: settled within 2 % after {took} s"
@@ -276,19 +274,17 @@ async def test_sensor_open_fault_across_processes(procs: Procs, bus_spec: str) -
             seen.setdefault(decoded.name, []).append(dict(decoded.signals))
 
     bus = buses.open_bus(bus_spec)
-    port = HilNode.make_port(bus, codec)
-    port.tap = collect
-    hil = HilNode(RealtimeClock(), port)
+    vehicle = wiring.vehicle_step(codec)
     try:
-        async with hil:
+        async with wiring.node_for(vehicle, RealtimeClock(), bus, codec, realtime=True, tap=collect):
             await _until(lambda: len(seen.get("HIL_Truth", [])) > 5 and "ECU_Status" in seen, 30.0, "the nodes")
-            hil.set_demand(60.0)
+            vehicle.set_demand(60.0)
             await _until(lambda: abs(seen["HIL_Truth"][-1]["Truth_Position"] - 60.0) < 2.0, 5.0, "60 %")
             # a start-up stall of a loaded machine can legitimately time the feedback out: start clean
-            hil.send_request(2)  # CLEAR_DTC
+            vehicle.send_request(2)  # CLEAR_DTC
             await _until(lambda: seen["ECU_Status"][-1]["Status_DtcConfirmed"] == 0, 5.0, "cleared DTCs")
             seen["ECU_Dtc"] = []
-            hil.inject(int(FaultId.SENSOR_OPEN))
+            vehicle.inject(int(FaultId.SENSOR_OPEN))
             low = int(DtcId.SENSOR_RANGE_LOW)
             await _until(
                 lambda: any(d["Dtc_Index"] == low and d["Dtc_Confirmed"] for d in seen["ECU_Dtc"]),

@@ -16,19 +16,22 @@ import can
 import numpy as np
 import pytest
 
-from dbc.codec import default_codec
+from dbc.codec import Decoded, default_codec
+from dbc.e2e import E2EStatus
 from dbc.errors import BusSetupError, ConfigError
+from dbc.rxstats import RxStats
 from emulator.engine import Engine
+from emulator.step import EmulatorStep
 from emulator.unit import draw_unit
 from harness.analysis.busload import bus_load, frame_bits
 from harness.buses import factory as buses
 from harness.nodes.demand_profile import Step, parse_json_profile, parse_profile
-from harness.nodes.emulator import EmulatorNode
 from harness.realtime.monitor import SignalTable
 from harness.realtime.process import ecu_calibration
 from harness.runtime.clock import LoopClock
-from harness.runtime.drive import BusPort, Node, first_deadline, run_lockstep
+from harness.runtime.drive import Node, first_deadline, run_lockstep
 from harness.runtime.rtclock import RealtimeClock, new_realtime_loop
+from harness.runtime.stats import LoopStats
 
 # --- --bus specs and the udp_multicast safety rule ------------------------------------
 
@@ -108,12 +111,18 @@ def test_realtime_loop_uses_a_microsecond_timer() -> None:
         loop.close()
 
 
-class _Counter(Node):
-    period_s = 0.001
-    name = "counter"
+class _Idle:
+    """A step that is never called: these nodes' own ``tick`` replaces the bus round."""
 
+    name, period_s, rx, tx = "counter", 0.001, (), ()
+
+    def step(self, *args: object) -> list[tuple[int, bytes]]:
+        return []
+
+
+class _Counter(Node):
     def __init__(self, clock: RealtimeClock) -> None:
-        super().__init__(clock, None)  # type: ignore[arg-type]  # ticks touch no bus
+        super().__init__(_Idle(), clock, None)  # type: ignore[arg-type]  # ticks touch no bus
         self.times: list[float] = []
 
     def tick(self, now: float) -> None:
@@ -260,28 +269,19 @@ async def test_under_a_hold_the_loop_gets_a_turn_every_hold() -> None:
 
 
 def _emulator_run(tick_times: list[float]) -> float:
-    codec = default_codec()
-    channel = f"phys-{random.random()}"
-    bus_emu = can.Bus(interface="wgsim", channel=channel, preserve_timestamps=True)
-    bus_ecu = can.Bus(interface="wgsim", channel=channel, preserve_timestamps=True)
-    try:
-        node = EmulatorNode(
-            RealtimeClock(),
-            EmulatorNode.make_port(bus_emu, codec),
-            draw_unit(4),
-            noise_seed=4,
-            theta0=30.0,
-            engine=Engine(speed_rpm=2400.0, throttle_pct=25.0),
-        )
-        ecu = BusPort(bus_ecu, codec, ("WG_Feedback",), ("WG_Command",))
-        for k, now in enumerate(tick_times):
-            ecu.send("WG_Command", {"Command_Mode": 1, "Command_Duty": 42.0}, now)  # closing, constant
-            node.k = k
-            node.tick(now)
-        return float(node.actuator.position_pct)
-    finally:
-        bus_emu.shutdown()
-        bus_ecu.shutdown()
+    # the emulator's step alone, called at the tick times a late-ticking driver would call it
+    step = EmulatorStep(
+        default_codec(),
+        draw_unit(4),
+        noise_seed=4,
+        theta0=30.0,
+        engine=Engine(speed_rpm=2400.0, throttle_pct=25.0),
+    )
+    command = Decoded("WG_Command", {"Command_Mode": 1, "Command_Duty": 42.0}, E2EStatus.OK)  # closing, constant
+    rx, loop = RxStats(), LoopStats(0.001)
+    for k, now in enumerate(tick_times):
+        step.step(now, k, [command], rx, loop)
+    return float(step.actuator.position_pct)
 
 
 def test_late_ticks_integrate_over_the_elapsed_time() -> None:
@@ -400,24 +400,28 @@ def test_realtime_commands_refuse_a_lan_route_in_one_line(
 _SERVE_FAILING = """
 import time
 from dbc.codec import default_codec
-from harness.runtime.drive import BusPort, Node
+from harness.errors import NodeFailedError
+from harness.runtime.drive import Node
+from harness.runtime.port import BusPort
 from harness.runtime.rtclock import RealtimeClock, run_realtime
 from harness.realtime.process import serve_node
-from harness.realtime.process import NodeFailedError
 
-class Failing(Node):
-    name = "failing"
-    def __init__(self, clock, bus):
-        super().__init__(clock, BusPort(bus, default_codec(), (), ()))
+class Failing:
+    name, period_s, rx, tx = "failing", 0.001, (), ()
+    def __init__(self):
         self.n = 0
-    def tick(self, now):
+    def step(self, now, k, frames, rx, loop):
         self.n += 1
         if self.n == 50:
             raise RuntimeError("tick 50 failed")
+        return []
+
+def build(clock, bus):
+    return Node(Failing(), clock, BusPort(bus, default_codec(), (), ()))
 
 t0 = time.monotonic()
 try:
-    run_realtime(lambda: serve_node(Failing, "virtual:wgbench-serve-test", slice_s=0.0, quiet=True))
+    run_realtime(lambda: serve_node(build, "virtual:wgbench-serve-test", slice_s=0.0, quiet=True))
 except NodeFailedError as err:
     print(f"{err} after {time.monotonic() - t0:.3f} s")
 """

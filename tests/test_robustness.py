@@ -44,7 +44,7 @@ async def test_bad_frames_are_counted_and_the_loop_keeps_running() -> None:
             await bench.run_for(0.2)
         finally:
             intruder.shutdown()
-        stats = bench.ecu.port.stats
+        stats = bench.nodes["ecu"].port.stats
         fb = stats.counters("WG_Feedback")
         assert fb.crc_errors == 1
         assert fb.length_errors == 1
@@ -78,7 +78,7 @@ async def test_a_forged_frame_with_a_wrong_data_id_is_rejected() -> None:
             await bench.run_for(0.1)
         finally:
             intruder.shutdown()
-        assert bench.ecu.port.stats.counters("WG_Feedback").crc_errors == 20
+        assert bench.nodes["ecu"].port.stats.counters("WG_Feedback").crc_errors == 20
         # the forged "fully closed" reading was never used: the valve never moved towards closed ...
         _, y = bench.trace.window("Truth_Position", 0.1, 0.2)
         assert y.max() < 50.5
@@ -95,9 +95,12 @@ async def test_a_node_that_raises_stops_the_run_with_a_clear_error() -> None:
     async with bench:
         await bench.run_for(0.01)
 
-        def broken(now: float) -> None:
-            raise RuntimeError("controller bug")
+        class Broken:
+            name, period_s, rx, tx = "ecu", 0.001, bench.ecu.rx, bench.ecu.tx
 
-        bench.ecu.tick = broken  # type: ignore[method-assign]
+            def step(self, *args: object) -> list[tuple[int, bytes]]:
+                raise RuntimeError("controller bug")
+
+        bench.nodes["ecu"].step = Broken()  # the ECU's step replaced by one that raises
         with pytest.raises(NodeFailedError, match="controller bug"):
             await bench.run_for(0.01)

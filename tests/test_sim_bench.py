@@ -33,7 +33,7 @@ async def test_bench_follows_a_step_through_dbc_frames_only() -> None:
         m = step_metrics(t, y, 0.5, 80.0, 25.0, 1.5)
         assert m.meets(FIG14_SPEC), m
         # the ECU saw feedback every period and lost none of it
-        fb = bench.ecu.port.stats.counters("WG_Feedback")
+        fb = bench.nodes["ecu"].port.stats.counters("WG_Feedback")
         assert fb.ok == pytest.approx(1500, abs=2)
         assert fb.errors == 0 and fb.lost == 0
 

@@ -22,7 +22,7 @@ from dbc.codec import default_codec
 from harness.buses import factory as buses
 from harness.buses.udp import SENT_MEMORY, LoopbackUdpMulticastBus
 from harness.perf.floor import STAGES, measure_floor
-from harness.runtime.drive import BusPort
+from harness.runtime.port import BusPort
 
 _ports = itertools.count(43500)
 

@@ -130,7 +130,7 @@ def _demand_args(p: argparse.ArgumentParser) -> None:
 def _demand(args: argparse.Namespace) -> int:
     from dbc.errors import ConfigError
     from harness.nodes.demand_profile import Step, load_profile
-    from harness.realtime.process import build_hil, play
+    from harness.realtime.process import build_vehicle, play
 
     if (args.position is None) == (args.profile is None):
         raise ConfigError("give a position demand or --profile (one of them)")
@@ -140,7 +140,7 @@ def _demand(args: argparse.Namespace) -> int:
     else:
         steps = [Step(0.0, args.position, args.rpm, args.throttle if args.rpm is not None else None)]
         end = args.duration
-    return _serve(build_hil(), args, lambda node: play(node, steps, args.throttle, end))
+    return _serve(build_vehicle(), args, lambda node: play(node, steps, args.throttle, end))
 
 
 def _bench_args(p: argparse.ArgumentParser) -> None:

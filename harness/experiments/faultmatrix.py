@@ -304,7 +304,7 @@ async def run_case_async(case: FaultCase, seed: int = 1, record: Path | str | No
     ) as bench:
         bench.demand(60.0)
         await bench.run_for(T_INJECT_S)
-        bench.hil.inject(int(case.fault), mode=int(case.mode), param=case.param)
+        bench.vehicle.inject(int(case.fault), mode=int(case.mode), param=case.param)
         if case.step_to_pct is not None:
             bench.demand(case.step_to_pct)
         await bench.run_for(case.run_s)

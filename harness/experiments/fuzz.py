@@ -14,8 +14,11 @@ Two checks, both with seeded randomness:
   meant to change: the error counters and the E2E state machine, which may
   well put the ECU into its safe state under such a storm.)
 
-The nodes are ticked directly (their ``tick(now)`` is synchronous), so a
-million frames take seconds, not an event loop's worth of overhead.
+The fuzzer is the nodes' driver here: it polls each node's bus port, runs
+its step (the same sans-IO step every runtime runs) and sends what it
+returned, noting every frame it sends; a receiver wrapped around each
+port's own notes every frame the port accepts.  No event loop, so a million
+frames take seconds.
 """
 
 from __future__ import annotations
@@ -30,26 +33,13 @@ import can
 
 from dbc.codec import Codec, Decoded, Receiver, default_codec
 from dbc.e2e import E2EStatus, e2e_crc
+from dbc.step import Step
 from emulator.unit import draw_unit
-from harness.nodes.ecu import EcuNode
-from harness.nodes.emulator import EmulatorNode
-from harness.nodes.vehicle import HilNode
-from harness.runtime.drive import Node
+from harness.nodes import wiring
+from harness.runtime.port import BusPort
+from harness.runtime.stats import LoopStats
 
 _channels = itertools.count(1)
-
-
-class _FixedClock:
-    """Time set by the fuzzer (nodes are ticked directly)."""
-
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def now(self) -> float:
-        return self.t
-
-    async def sleep_until(self, deadline: float) -> None:  # never awaited: ticks are called directly
-        raise RuntimeError("the fuzzer ticks nodes directly")
 
 
 @dataclass
@@ -66,55 +56,48 @@ class FuzzReport:
 
 
 class _Bench:
-    """Emulator, ECU and harness node on one wgsim channel, ticked by hand."""
+    """Emulator, ECU and vehicle-side steps on one wgsim channel, driven by hand."""
 
     def __init__(self, codec: Codec, seed: int) -> None:
         self.channel = f"fuzz-{next(_channels)}"
-        self.clock = _FixedClock()
         self.buses = [can.Bus(interface="wgsim", channel=self.channel) for _ in range(4)]
-        self.emulator = EmulatorNode(
-            self.clock,
-            EmulatorNode.make_port(self.buses[0], codec),
-            draw_unit(seed),
-            noise_seed=seed,
-            fault_injection=False,
-        )
-        self.ecu = EcuNode(self.clock, EcuNode.make_port(self.buses[1], codec))
-        self.hil = HilNode(self.clock, HilNode.make_port(self.buses[2], codec))
-        self.hil.set_demand(40.0)
-        self.hil.set_engine(2400.0, 25.0)
+        self.emulator = wiring.emulator_step(codec, draw_unit(seed), noise_seed=seed, fault_injection=False)
+        self.ecu = wiring.ecu_step(codec)
+        self.vehicle = wiring.vehicle_step(codec)
+        self.vehicle.set_demand(40.0)
+        self.vehicle.set_engine(2400.0, 25.0)
         self.injector = self.buses[3]
         self.k = 0
         self.sent: set[tuple[int, bytes]] = set()
         self.foreign: list[tuple[str, int, bytes]] = []
-        for node in (self.emulator, self.ecu, self.hil):
-            self._watch(node)
+        self.ports: dict[str, BusPort] = {}
+        self.loops: dict[str, LoopStats] = {}
+        steps: tuple[Step, ...] = (self.emulator, self.ecu, self.vehicle)
+        for step, bus in zip(steps, self.buses, strict=False):
+            receiver = _WatchedReceiver(Receiver(codec, step.rx), self._accepted(step.name))
+            port = wiring.port_for(step, bus, codec, receiver=receiver)
+            self.ports[step.name] = port
+            self.loops[step.name] = LoopStats(step.period_s)
 
-    def _watch(self, node: Node) -> None:
-        """Record what the node sends, and flag accepted frames that nobody sent."""
-        port = node.port
-        send_frame = port.send_frame
-
-        def sending(fid: int, data: bytes | bytearray, now: float) -> can.Message:
-            self.sent.add((fid, bytes(data)))
-            return send_frame(fid, data, now)
-
+    def _accepted(self, name: str) -> Callable[[int, bytes | bytearray], None]:
         def accepted(fid: int, data: bytes | bytearray) -> None:
             if (fid, bytes(data)) not in self.sent:
-                self.foreign.append((node.name, fid, bytes(data)))
+                self.foreign.append((name, fid, bytes(data)))
 
-        port.send_frame = sending  # type: ignore[method-assign]
-        port.receiver = _WatchedReceiver(port.receiver, accepted)  # type: ignore[assignment]
+        return accepted
+
+    def _run(self, step: Step, k: int, t: float) -> None:
+        port = self.ports[step.name]
+        for fid, data in step.step(t, k, port.poll(), port.stats, self.loops[step.name]):
+            self.sent.add((fid, bytes(data)))
+            port.send_frame(fid, data, t)
 
     def tick(self) -> None:
         t = self.k * 0.001
-        self.clock.t = t
-        nodes: list[Node] = [self.emulator, self.ecu]
+        self._run(self.emulator, self.k, t)
+        self._run(self.ecu, self.k, t)
         if self.k % 10 == 5:
-            nodes.append(self.hil)
-        for node in nodes:
-            node.k = self.k if node is not self.hil else self.k // 10
-            node.tick(t)
+            self._run(self.vehicle, self.k // 10, t)
         self.k += 1
 
     def close(self) -> None:
@@ -201,7 +184,7 @@ def fuzz(frames: int, seed: int = 0, per_tick: int = 8, integrity: bool = True) 
                 report.exceptions.append(f"tick {bench.k}: {err!r}")
                 bench.k += 1
             report.ticks += 1
-        stats = [bench.emulator.port.stats, bench.ecu.port.stats, bench.hil.port.stats]
+        stats = [port.stats for port in bench.ports.values()]
         report.rejected = sum(s.unknown_id + s.malformed + sum(c.errors for c in s.per_message.values()) for s in stats)
         report.accepted = sum(sum(c.ok for c in s.per_message.values()) for s in stats)
         if integrity:

@@ -1,21 +1,22 @@
-"""The harness's own bus participant: plays the vehicle side and records.
+"""The vehicle side of the bench, sans-IO: what the rest of the car asks of the wastegate.
 
-Every 10 ms it sends WG_Demand with the current demand; HIL_EngineCmd goes
-out on every change of the operating point and every 100 ms.  Every frame it
-sees or sends is handed to the recorder (:class:`harness.analysis.recording.Recorder`).
+Every 10 ms its step sends WG_Demand with the current demand; HIL_EngineCmd
+goes out on every change of the operating point and every 100 ms; fault
+requests (HIL_FaultInject) go out with the next step.  It keeps the latest
+values of every message it receives (:attr:`VehicleStep.latest`).  Its bus
+port hands every frame it sees or sends to the recorder
+(:class:`harness.analysis.recording.Recorder`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
-import can
-
-from dbc.codec import Codec
+from dbc.codec import Codec, Decoded
 from dbc.errors import ConfigError
-from harness.analysis.recording import Recorder
-from harness.runtime.clock import Clock
-from harness.runtime.drive import BusPort, Node
+from dbc.rxstats import RxStats
+from dbc.step import Frame, LoopView, Transmitter
 
 RX = (
     "ECU_Status",
@@ -32,15 +33,16 @@ RX = (
 TX = ("WG_Demand", "HIL_EngineCmd", "HIL_FaultInject")
 
 
-class HilNode(Node):
-    """Vehicle side: demand, engine operating point, fault requests; records everything."""
+class VehicleStep:
+    """Vehicle side: demand, engine operating point, fault requests; decoded frames in, frames out."""
 
-    name = "hil"
+    name = "vehicle"
     period_s = 0.01
+    rx = RX
+    tx = TX
 
-    def __init__(self, clock: Clock, bus_port: BusPort, recorder: Recorder | None = None, phase_s: float = 0.0) -> None:
-        super().__init__(clock, bus_port, phase_s)
-        self.recorder = recorder
+    def __init__(self, codec: Codec) -> None:
+        self.out = Transmitter(codec, TX)
         self.demand_mode = 0
         self.demand_pct = 0.0
         self.demand_duty_pct = 50.0
@@ -49,12 +51,6 @@ class HilNode(Node):
         self._faults: list[dict[str, float]] = []
         self._engine_dirty = False
         self.latest: dict[str, dict[str, float]] = {}
-
-    @staticmethod
-    def make_port(bus: can.BusABC, codec: Codec, recorder: Recorder | None = None) -> BusPort:
-        """The bus port with this node's receive and transmit sets, tapped by ``recorder``."""
-        tap = recorder.on_message if recorder is not None else None
-        return BusPort(bus, codec, RX, TX, tap=tap, max_rx_per_poll=4096)
 
     # --- what a test or the CLI asks for --------------------------------------
     def set_demand(self, position_pct: float) -> None:
@@ -104,11 +100,11 @@ class HilNode(Node):
         _check(request, 0, 3, "demand request")
         self.request = request
 
-    def tick(self, now: float) -> None:
-        for frame in self.port.poll():
+    def step(self, now: float, k: int, frames: Sequence[Decoded], rx: RxStats, loop: LoopView) -> list[Frame]:
+        for frame in frames:
             self.latest[frame.name or ""] = dict(frame.signals)
-        port = self.port
-        port.send(
+        out = self.out
+        out.send(
             "WG_Demand",
             {
                 "Demand_Mode": self.demand_mode,
@@ -116,20 +112,19 @@ class HilNode(Node):
                 "Demand_Request": self.request,
                 "Demand_Duty": round(self.demand_duty_pct * 2) / 2,
             },
-            now,
         )
         self.request = 0
         for values in self._faults:
-            port.send("HIL_FaultInject", values, now)
+            out.send("HIL_FaultInject", values)
         self._faults.clear()
-        if self._engine is not None and (self._engine_dirty or self.k % 10 == 0):
+        if self._engine is not None and (self._engine_dirty or k % 10 == 0):
             speed, throttle, ramp = self._engine
-            port.send(
+            out.send(
                 "HIL_EngineCmd",
                 {"EngineCmd_Speed": speed, "EngineCmd_RampRate": ramp, "EngineCmd_Throttle": round(throttle * 2) / 2},
-                now,
             )
             self._engine_dirty = False
+        return out.take()
 
 
 def _check(value: float, low: float, high: float, what: str) -> None:

@@ -21,12 +21,15 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
-from dbc.codec import default_codec
+from dbc.codec import Codec, Decoded, default_codec
+from dbc.rxstats import RxStats
+from dbc.step import Frame, LoopView, Transmitter
 from harness.buses.factory import TEST_GROUP, open_bus
-from harness.runtime.clock import Clock
-from harness.runtime.drive import BusPort, Node, run_lockstep
+from harness.runtime.drive import Node, run_lockstep
+from harness.runtime.port import BusPort
 from harness.runtime.rtclock import (
     DEFAULT_HOLD_S,
     DEFAULT_SLICE_S,
@@ -49,18 +52,29 @@ class Stage:
     polled_own_echoes: int
 
 
-class _FloorNode(Node):
+class _FloorStep:
+    """A step that computes nothing: at most one WG_Command out, and the polled frames dropped."""
+
     name = "floor"
+    period_s = 0.001
+    rx = ("WG_Feedback",)
+    tx = ("WG_Command",)
 
-    def __init__(self, clock: Clock, port: BusPort, send: bool, poll: bool) -> None:
-        super().__init__(clock, port)
-        self.send, self.poll = send, poll
+    def __init__(self, codec: Codec, send: bool) -> None:
+        self.out = Transmitter(codec, self.tx)
+        self.send = send
 
-    def tick(self, now: float) -> None:
-        if self.poll:
-            self.port.poll()
+    def step(self, now: float, k: int, frames: Sequence[Decoded], rx: RxStats, loop: LoopView) -> list[Frame]:
         if self.send:
-            self.port.send("WG_Command", {"Command_Mode": 1, "Command_Duty": 50.0}, now)
+            self.out.send("WG_Command", {"Command_Mode": 1, "Command_Duty": 50.0})
+        return self.out.take()
+
+
+class _FloorPort(BusPort):
+    """The port of the stages without a poll: nothing is read."""
+
+    def poll(self) -> list[Decoded]:
+        return []
 
 
 async def measure_floor(seconds: float, bus_spec: str, hold_s: float = DEFAULT_HOLD_S) -> dict[str, Stage]:
@@ -69,11 +83,12 @@ async def measure_floor(seconds: float, bus_spec: str, hold_s: float = DEFAULT_H
     bus = open_bus(bus_spec)
     out: dict[str, Stage] = {}
     try:
-        port = BusPort(bus, codec, ("WG_Feedback",), ("WG_Command",))
         for stage, (send, poll) in zip(STAGES, ((False, False), (True, False), (True, True)), strict=True):
+            step = _FloorStep(codec, send)
+            port = (BusPort if poll else _FloorPort)(bus, codec, step.rx, step.tx)
             clock = RealtimeClock(hold_s=hold_s)
             await clock.start_on_grid()
-            node = _FloorNode(clock, port, send, poll)
+            node = Node(step, clock, port)
             port.poll()  # start from an empty queue
             quiet_gc()
             task = asyncio.create_task(run_lockstep(clock, [node], node.period_s))
@@ -86,7 +101,7 @@ async def measure_floor(seconds: float, bus_spec: str, hold_s: float = DEFAULT_H
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await task
-            port.poll()  # what the send-only stage left queued
+            BusPort.poll(port)  # what the send-only stage left queued
     finally:
         bus.shutdown()
     return out

@@ -37,9 +37,8 @@ from dbc.codec import Receiver, default_codec
 from dbc.e2e import E2EStatus
 from dbc.errors import BenchTimeoutError
 from harness.buses.factory import TEST_GROUP, open_bus
-from harness.nodes.vehicle import TX as HIL_TX
-from harness.nodes.vehicle import HilNode
-from harness.realtime.process import PHASE_S
+from harness.nodes import wiring
+from harness.nodes.vehicle import VehicleStep
 from harness.realtime.procs import Child, Supervisor, scheduling_argv, wgbench_argv
 from harness.runtime.rtclock import (
     DEFAULT_HOLD_S,
@@ -144,7 +143,7 @@ async def measure(
 ) -> dict:
     """Run the two-process bench for ``seconds`` after a warm-up; every figure as a dict."""
     codec = default_codec()
-    own = frozenset(codec.spec(n).frame_id for n in HIL_TX)
+    own = frozenset(codec.spec(n).frame_id for n in VehicleStep.tx)
     listener = Listener(own, codec.spec("WG_Command").frame_id, codec.spec("WG_Feedback").frame_id, Receiver(codec))
     seen: dict[str, bool] = {}
 
@@ -164,12 +163,10 @@ async def measure(
         try:
             async with Supervisor(children, echo=False) as sup:
                 await clock.start_on_grid()
-                port = HilNode.make_port(bus, codec)
-                port.tap = tap
-                hil = HilNode(clock, port, phase_s=PHASE_S["hil"])
-                hil.set_engine(2400.0, 25.0)
-                hil.set_demand(80.0)
-                async with hil:
+                vehicle = wiring.vehicle_step(codec)
+                vehicle.set_engine(2400.0, 25.0)
+                vehicle.set_demand(80.0)
+                async with wiring.node_for(vehicle, clock, bus, codec, realtime=True, tap=tap):
                     await _wait_for(seen, ("WG_Feedback", "WG_Command", "ECU_Status"), 60.0)
                     quiet_gc()
                     await asyncio.sleep(warmup_s)
@@ -182,7 +179,7 @@ async def measure(
                     k = 0
                     while clock.now() - t0 < seconds:
                         k += 1
-                        hil.set_demand(25.0 if k % 2 else 80.0)
+                        vehicle.set_demand(25.0 if k % 2 else 80.0)
                         await clock.sleep_until(t0 + k * STEP_S)
                         if any(c.waiter is not None and c.waiter.done() for c in children):
                             break

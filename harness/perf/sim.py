@@ -25,7 +25,7 @@ def sim_run(seconds: float, interface: str = "wgsim") -> tuple[float, int]:
                 await bench.run_for(span)
                 t += span
                 k += 1
-            return sum(node.port.tx_count for node in bench.nodes)
+            return sum(node.port.tx_count for node in bench.nodes.values())
 
     start = time.perf_counter()
     frames = run_in_sim_time(main)

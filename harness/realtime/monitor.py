@@ -19,9 +19,9 @@ from cantools.database.can import Signal
 
 from dbc.codec import Codec, Receiver, default_codec
 from dbc.e2e import E2EStatus
+from dbc.rxstats import RxCounters
 from harness.buses.factory import open_bus
 from harness.realtime.capture import drain, stop_on_signals
-from harness.runtime.stats import RxCounters
 
 CLEAR = "\x1b[H\x1b[2J"
 

@@ -1,16 +1,15 @@
 """One bench node as its own real-time process: emulator, ECU or the vehicle side.
 
-The node classes are the ones the simulated-time bench runs
-(:class:`~harness.nodes.emulator.EmulatorNode`, :class:`~harness.nodes.ecu.EcuNode`,
-:class:`~harness.nodes.vehicle.HilNode`); here they get a :class:`RealtimeClock`, a
-bus from :func:`~harness.buses.factory.open_bus` and ``Node.run()``.  SIGINT and
+The steps are the ones the simulated-time bench runs, wired by
+:mod:`harness.nodes.wiring` (:class:`~emulator.step.EmulatorStep`,
+:class:`~ecu.step.EcuStep`, :class:`~harness.nodes.vehicle.VehicleStep`);
+here their node gets a :class:`RealtimeClock`, a bus from
+:func:`~harness.buses.factory.open_bus` and ``Node.run()``.  SIGINT and
 SIGTERM stop the node cleanly; its loop and receive statistics are printed
 on exit (and written as JSON with ``stats_out``).
 
 All nodes start on the 10 ms grid of CLOCK_MONOTONIC, which every process of
-a host shares, each at its own phase: the emulator samples at 0, the ECU
-computes at +0.5 ms (the fresh feedback is there, and its command reaches
-the emulator before the next sample), the vehicle side at +0.7 ms.
+a host shares, each at its phase of :data:`harness.nodes.wiring.REALTIME_PHASE_S`.
 """
 
 from __future__ import annotations
@@ -29,14 +28,14 @@ from typing import Any, TextIO
 import can
 
 from dbc.codec import default_codec
-from dbc.errors import BenchError, ConfigError
+from dbc.errors import ConfigError
 from ecu.app import Calibration, EcuConfig
 from emulator.unit import draw_unit
 from harness.buses.factory import open_bus
+from harness.errors import NodeFailedError
+from harness.nodes import wiring
 from harness.nodes.demand_profile import Step
-from harness.nodes.ecu import EcuNode
-from harness.nodes.emulator import EmulatorNode
-from harness.nodes.vehicle import HilNode
+from harness.nodes.vehicle import VehicleStep
 from harness.runtime.clock import Clock
 from harness.runtime.drive import Node
 from harness.runtime.rtclock import (
@@ -48,14 +47,8 @@ from harness.runtime.rtclock import (
     quiet_gc,
 )
 
-PHASE_S = {"emulator": 0.0, "ecu": 0.0005, "hil": 0.0007}
-
 NodeBuilder = Callable[[Clock, can.BusABC], Node]
 Script = Callable[[Node], Awaitable[None]]
-
-
-class NodeFailedError(BenchError):
-    """A real-time node's task ended with an exception."""
 
 
 def ecu_calibration(seed: int | None) -> Calibration:
@@ -70,16 +63,11 @@ def build_emulator(seed: int | None, actuator: str = "electric", fault_injection
     unit = draw_unit(seed)
 
     def build(clock: Clock, bus: can.BusABC) -> Node:
-        node = EmulatorNode(
-            clock,
-            EmulatorNode.make_port(bus, default_codec()),
-            unit,
-            actuator=actuator,
-            noise_seed=seed or 0,
-            fault_injection=fault_injection,
+        codec = default_codec()
+        step = wiring.emulator_step(
+            codec, unit, actuator=actuator, noise_seed=seed or 0, fault_injection=fault_injection
         )
-        node.phase_s = PHASE_S["emulator"]
-        return node
+        return wiring.node_for(step, clock, bus, codec, realtime=True)
 
     return build
 
@@ -89,20 +77,18 @@ def build_ecu(seed: int | None, actuator: str = "electric") -> NodeBuilder:
     config = replace(EcuConfig(), calibration=ecu_calibration(seed), actuator=actuator)
 
     def build(clock: Clock, bus: can.BusABC) -> Node:
-        node = EcuNode(clock, EcuNode.make_port(bus, default_codec()), config)
-        node.phase_s = PHASE_S["ecu"]
-        return node
+        codec = default_codec()
+        return wiring.node_for(wiring.ecu_step(codec, config), clock, bus, codec, realtime=True)
 
     return build
 
 
-def build_hil(tap: Callable[[can.Message], None] | None = None) -> NodeBuilder:
+def build_vehicle(tap: Callable[[can.Message], None] | None = None) -> NodeBuilder:
     """Builder of the vehicle-side node (demand, engine operating point)."""
 
     def build(clock: Clock, bus: can.BusABC) -> Node:
-        port = HilNode.make_port(bus, default_codec())
-        port.tap = tap
-        return HilNode(clock, port, phase_s=PHASE_S["hil"])
+        codec = default_codec()
+        return wiring.node_for(wiring.vehicle_step(codec), clock, bus, codec, realtime=True, tap=tap)
 
     return build
 
@@ -246,27 +232,29 @@ async def _run_script(script: Script, node: Node) -> None:
 
 async def play(node: Node, steps: list[Step], throttle_pct: float, end_s: float | None) -> None:
     """Apply profile ``steps`` to a vehicle-side node at their times; return at ``end_s`` (None: never)."""
-    if not isinstance(node, HilNode):
-        raise TypeError("play() drives a HilNode")
+    vehicle = node.step
+    if not isinstance(vehicle, VehicleStep):
+        raise TypeError("play() drives the vehicle side")
     clock = node.clock
     t0 = clock.now()
     throttle = throttle_pct
     try:
         for step in steps:
             await clock.sleep_until(t0 + step.t_s)
-            node.set_demand(step.demand_pct)
+            vehicle.set_demand(step.demand_pct)
             if step.rpm is not None:
                 throttle = step.throttle_pct if step.throttle_pct is not None else throttle
-                node.set_engine(step.rpm, throttle)
+                vehicle.set_engine(step.rpm, throttle)
         if end_s is None:
             await asyncio.Event().wait()
         else:
             await clock.sleep_until(t0 + end_s)
     finally:
-        status = node.latest.get("ECU_Status")
+        status = vehicle.latest.get("ECU_Status")
         if status is not None:
             print(
-                f"hil: last ECU_Status: mode {int(status['Status_Mode'])}, position {status['Status_Position']:.2f} %, "
-                f"duty {status['Status_Duty']:.1f} % (demand {node.demand_pct:g} %)",
+                f"vehicle: last ECU_Status: mode {int(status['Status_Mode'])}, "
+                f"position {status['Status_Position']:.2f} %, "
+                f"duty {status['Status_Duty']:.1f} % (demand {vehicle.demand_pct:g} %)",
                 flush=True,
             )

@@ -15,7 +15,7 @@ import collections
 import selectors
 from typing import Any, Protocol
 
-from dbc.errors import BenchError
+from harness.errors import SimDeadlockError
 
 
 class Clock(Protocol):
@@ -45,10 +45,6 @@ class LoopClock:
             await asyncio.sleep(delay)
         else:
             await asyncio.sleep(0)
-
-
-class SimDeadlockError(BenchError):
-    """Every task waits for I/O and none for a timer: simulated time cannot advance."""
 
 
 class _VirtualSelector(selectors.BaseSelector):

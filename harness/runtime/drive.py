@@ -1,13 +1,13 @@
-"""The thin shell around the pure models: a bus port and a periodic node.
+"""The drivers: a node's pure step on absolute deadlines, through its bus port.
 
-A :class:`BusPort` is the node's edge.  It drains the python-can bus without
-blocking, decodes every frame against the DBC with E2E supervision, counts
-whatever is wrong with it and never raises for bus data; it encodes and
-sends the node's own messages with their alive counters.
-
-A :class:`Node` runs ``tick(now)`` on absolute deadlines (``due = t0 + k *
-period``; never ``sleep(period)``) from a :class:`~harness.runtime.clock.Clock`, so
-the same node runs in simulated time and in real time.
+A :class:`Node` is one step (:class:`dbc.step.Step`) behind one
+:class:`~harness.runtime.port.BusPort`: each ``tick(now)`` polls the port,
+calls the step with the decoded frames and writes the frames it returned.
+It ticks on absolute deadlines (``due = t0 + k * period``; never
+``sleep(period)``) from a :class:`~harness.runtime.clock.Clock`, so the same
+step runs in simulated time and in real time: :meth:`Node.run` in its own
+task (a real-time process), :class:`Lockstep` several nodes from one loop
+timer (the simulated-time bench).
 """
 
 from __future__ import annotations
@@ -16,111 +16,26 @@ import asyncio
 import contextlib
 import math
 import time
-from collections.abc import Callable, Iterable, Mapping
 from types import TracebackType
 
-import can
-
-from dbc.codec import Codec, Decoded, Receiver
-from dbc.e2e import E2EStatus
-from harness.buses.frames import tx_frame
+from dbc.step import Step
 from harness.runtime.clock import Clock, SimEventLoop
-from harness.runtime.rx import drain
-from harness.runtime.stats import LoopStats, RxStats
-
-
-class BusPort:
-    """A node's connection to the bus: decode/count on receive, encode/count on send."""
-
-    def __init__(
-        self,
-        bus: can.BusABC,
-        codec: Codec,
-        rx: Iterable[str],
-        tx: Iterable[str],
-        *,
-        max_rx_per_poll: int = 256,
-        tap: Callable[[can.Message], None] | None = None,
-    ) -> None:
-        self.bus = bus
-        self.codec = codec
-        self.rx_names = tuple(rx)
-        self.tx_names = tuple(tx)
-        self.receiver = Receiver(codec, self.rx_names)
-        self._own_ids = frozenset(codec.spec(n).frame_id for n in self.tx_names)
-        self._counters = dict.fromkeys(self.tx_names, 0)
-        self.max_rx_per_poll = max_rx_per_poll
-        self.tap = tap
-        self.stats = RxStats()
-        self.tx_count = 0
-        self.tx_errors = 0
-        self.last_status: dict[str, E2EStatus] = {}
-        for name in self.rx_names:
-            self.stats.counters(name)
-
-    def poll(self) -> list[Decoded]:
-        """Every usable frame waiting on the bus, in arrival order (non-blocking).
-
-        Returns the decoded frames whose E2E status is OK; everything else is
-        counted in :attr:`stats` and dropped.
-        """
-        # the loop is harness.runtime.rx.drain, compiled with the hot-path modules (dbc.native)
-        return drain(
-            self.bus,
-            self.receiver,
-            self._own_ids,
-            self.codec.by_id,
-            self.stats,
-            self.last_status,
-            self.tap,
-            self.max_rx_per_poll,
-        )
-
-    @property
-    def own_echoes(self) -> int:
-        """Own frames received back: dropped here by ID, plus those the bus dropped itself (udp_multicast)."""
-        return self.stats.own_echo + int(getattr(self.bus, "own_dropped", 0))
-
-    def send(self, name: str, values: Mapping[str, float], now: float) -> can.Message:
-        """Encode ``name`` with the next alive counter and put it on the bus."""
-        counter = self._counters[name]
-        self._counters[name] = (counter + 1) & 0x0F
-        # the payload goes into the frame as it is: the encoder made it for this frame alone
-        fid, data = self.codec.encode_payload(name, values, counter)
-        return self.send_frame(fid, data, now)
-
-    def encode_next(self, name: str, values: Mapping[str, float]) -> tuple[int, bytes]:
-        """Encode ``name`` with the next alive counter, without sending it."""
-        counter = self._counters[name]
-        self._counters[name] = (counter + 1) & 0x0F
-        return self.codec.encode(name, values, counter)
-
-    def send_frame(self, fid: int, data: bytes | bytearray, now: float) -> can.Message:
-        """Put one raw frame on the bus (counted; a bus error is counted, not raised)."""
-        msg = tx_frame(now, fid, data)
-        try:
-            self.bus.send(msg)
-        except can.CanError:
-            self.tx_errors += 1
-        else:
-            self.tx_count += 1
-            if self.tap is not None:
-                self.tap(msg)
-        return msg
+from harness.runtime.port import BusPort
+from harness.runtime.stats import LoopStats
 
 
 class Node:
-    """A periodic bus participant; an async context manager that owns one task.
+    """One step on the bus; a periodic participant and an async context manager that owns one task.
 
-    Subclasses implement :meth:`tick`.  ``tick`` runs at ``t0 + k * period``;
-    a tick that starts more than a period late skips the missed deadlines
-    (counted in ``loop_stats.skipped``) rather than bursting to catch up.
+    ``tick`` runs at ``t0 + k * period``; a tick that starts more than a
+    period late skips the missed deadlines (counted in
+    ``loop_stats.skipped``) rather than bursting to catch up.
     """
 
-    period_s: float = 0.001
-    name: str = "node"
-
-    def __init__(self, clock: Clock, port: BusPort, phase_s: float = 0.0) -> None:
+    def __init__(self, step: Step, clock: Clock, port: BusPort, phase_s: float = 0.0) -> None:
+        self.step = step
+        self.name = step.name
+        self.period_s = step.period_s
         self.clock = clock
         self.port = port
         # offset of this node's ticks within the period: in simulated time it
@@ -133,8 +48,12 @@ class Node:
         self.error: BaseException | None = None
 
     def tick(self, now: float) -> None:
-        """One period of work: poll, compute, send.  Must not block."""
-        raise NotImplementedError
+        """One period: poll the port, run the step, send what it returned.  Does not block."""
+        port = self.port
+        frames = self.step.step(now, self.k, port.poll(), port.stats, self.loop_stats)
+        send = port.send_frame
+        for fid, data in frames:
+            send(fid, data, now)
 
     async def run(self) -> None:
         """Tick on absolute deadlines until cancelled."""
@@ -172,21 +91,6 @@ class Node:
         task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await task
-
-
-def publish_loop_stats(port: BusPort, message: str, prefix: str, stats: LoopStats, now: float) -> None:
-    """Send a node's loop statistics (recent p50/p99, max and late ticks since start)."""
-    p50, p99 = stats.recent_percentiles()
-    port.send(
-        message,
-        {
-            f"{prefix}_LatenessP50": min(p50 * 1e3, 40.95),
-            f"{prefix}_LatenessP99": min(p99 * 1e3, 40.95),
-            f"{prefix}_LatenessMax": min(stats.max_s * 1e3, 40.95),
-            f"{prefix}_LateTicks": min(stats.late, 4095),
-        },
-        now,
-    )
 
 
 async def run_lockstep(clock: Clock, nodes: list[Node], period_s: float, phase_s: float = 0.0) -> None:

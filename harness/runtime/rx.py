@@ -15,7 +15,7 @@ import can
 
 from dbc.codec import Decoded
 from dbc.e2e import E2EStatus
-from harness.runtime.stats import RxStats
+from dbc.rxstats import RxStats
 
 
 class FrameDecoder(Protocol):

@@ -1,13 +1,11 @@
-"""Loop timing and receive statistics kept by every node."""
+"""Loop timing kept by every node's driver (receive counters: :mod:`dbc.rxstats`)."""
 
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
-
-from dbc.e2e import E2EStatus
 
 
 @dataclass
@@ -61,71 +59,3 @@ class LoopStats:
             "late_pct": 100.0 * self.late / self.ticks if self.ticks else 0.0,
             "skipped": float(self.skipped),
         }
-
-
-@dataclass
-class RxCounters:
-    """Receive counters of one message."""
-
-    ok: int = 0
-    lost: int = 0
-    repeated: int = 0
-    sequence_errors: int = 0
-    crc_errors: int = 0
-    length_errors: int = 0
-    out_of_range: int = 0
-    refused: int = 0  # passed E2E, but the application refused the values (e.g. an impossible request)
-
-    def count(self, status: E2EStatus, lost: int) -> None:
-        """Account one received frame."""
-        if status is E2EStatus.OK:
-            self.ok += 1
-            self.lost += lost
-        elif status is E2EStatus.REPEATED:
-            self.repeated += 1
-        elif status is E2EStatus.WRONG_SEQUENCE:
-            self.sequence_errors += 1
-        elif status is E2EStatus.WRONG_CRC:
-            self.crc_errors += 1
-        elif status is E2EStatus.WRONG_LENGTH:
-            self.length_errors += 1
-        elif status is E2EStatus.OUT_OF_RANGE:
-            self.out_of_range += 1
-
-    @property
-    def errors(self) -> int:
-        """Frames rejected for any reason."""
-        return (
-            self.repeated
-            + self.sequence_errors
-            + self.crc_errors
-            + self.length_errors
-            + self.out_of_range
-            + self.refused
-        )
-
-
-@dataclass
-class RxStats:
-    """Receive statistics of one node: per message, plus what matched no message."""
-
-    per_message: dict[str, RxCounters] = field(default_factory=dict)
-    unknown_id: int = 0
-    malformed: int = 0  # error frames, remote frames, extended IDs, FD frames
-    own_echo: int = 0  # own transmissions seen again (udp_multicast loops them back)
-    dropped_overflow: int = 0  # frames left for the next tick by the per-tick bound
-
-    def counters(self, name: str) -> RxCounters:
-        """The counters of ``name`` (created on first use)."""
-        c = self.per_message.get(name)
-        if c is None:
-            c = self.per_message[name] = RxCounters()
-        return c
-
-    def summary(self) -> dict[str, dict[str, int]]:
-        """Plain-dict view for printing."""
-        out: dict[str, dict[str, int]] = {
-            name: {f.name: getattr(c, f.name) for f in fields(c)} for name, c in sorted(self.per_message.items())
-        }
-        out["_other"] = {"unknown_id": self.unknown_id, "malformed": self.malformed, "own_echo": self.own_echo}
-        return out

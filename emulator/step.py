@@ -1,46 +1,65 @@
-"""The emulator node: actuator + sensor + engine behind the DBC.
+"""The emulator's step: actuator + sensor + engine behind the DBC, sans-IO.
 
-Per 1 ms tick: take the commands that arrived, integrate the plant to now,
-sample the sensor, send WG_Feedback; every 10 ms send ENG_Status and the HIL
+Per 1 ms step: take the commands that arrived, integrate the plant to now,
+sample the sensor, send WG_Feedback; every 10 ms ENG_Status and the HIL
 truth; every 100 ms the fault and loop status.  Commands are taken as
-arriving at the tick that sees them (a real actuator samples its input too).
+arriving at the step that sees them (a real actuator samples its input too).
 
 Faults (:mod:`emulator.faults`) act at three places: the sensor voltage
 before the ADC, the actuator model's hooks, and the frames sent.  When
-nothing is injected the node skips the injector entirely.
+nothing is injected the step skips the injector entirely.
+
+:data:`INPUTS` says, as data, which DBC signals drive which model input.
 """
 
 from __future__ import annotations
 
 import random
+from collections.abc import Sequence
 
-import can
-
-from dbc.codec import Codec
+from dbc.codec import Codec, Decoded
 from dbc.errors import ConfigError
+from dbc.rxstats import RxStats
+from dbc.step import Frame, LoopView, Transmitter, loop_stats_values
 from emulator.engine import Engine
 from emulator.faults import FaultInjector
 from emulator.registry import make_actuator
 from emulator.sensor import PositionSensor
 from emulator.unit import Unit
-from harness.runtime.clock import Clock
-from harness.runtime.drive import BusPort, Node, publish_loop_stats
 
 RX = ("WG_Command", "HIL_EngineCmd", "HIL_FaultInject")
 TX = ("WG_Feedback", "ENG_Status", "HIL_Truth", "HIL_TruthAux", "HIL_FaultStatus", "ACT_LoopStats")
 
+# DBC signal -> model input, per received message
+INPUTS: dict[str, dict[str, str]] = {
+    "WG_Command": {"Command_Duty": "actuator.command(duty_pct)", "Command_Mode": "actuator.command(energised)"},
+    "HIL_EngineCmd": {
+        "EngineCmd_Speed": "engine.command(speed_rpm)",
+        "EngineCmd_Throttle": "engine.command(throttle_pct)",
+        "EngineCmd_RampRate": "engine.command(ramp_rpm_s)",
+    },
+    "HIL_FaultInject": {
+        "Fault_Action": "faults.request(action)",
+        "Fault_Id": "faults.request(fault_id)",
+        "Fault_Mode": "faults.request(mode)",
+        "Fault_Param": "faults.request(param)",
+        "Fault_Duration": "faults.request(duration_s) x 1e-3",
+    },
+}
 
-class EmulatorNode(Node):
-    """Plant side of the bench on one bus connection."""
+
+class EmulatorStep:
+    """Plant side of the bench: decoded frames in, frames out."""
 
     name = "emulator"
     period_s = 0.001
+    rx = RX
+    tx = TX
     command_timeout_s = 0.05  # no WG_Command for this long: the actuator de-energises itself
 
     def __init__(
         self,
-        clock: Clock,
-        bus_port: BusPort,
+        codec: Codec,
         unit: Unit,
         *,
         actuator: str = "electric",
@@ -49,7 +68,6 @@ class EmulatorNode(Node):
         engine: Engine | None = None,
         fault_injection: bool = False,
     ) -> None:
-        super().__init__(clock, bus_port)
         self.unit = unit
         self.kind = actuator
         self.actuator = make_actuator(actuator, unit, theta0)
@@ -58,19 +76,16 @@ class EmulatorNode(Node):
         self.engine = engine or Engine()
         self.fault_injection = fault_injection
         self.faults = FaultInjector(fault_injection, random.Random(f"faults-{noise_seed}"))
+        self.out = Transmitter(codec, TX)
+        self._feedback_data_id = codec.spec("WG_Feedback").data_id
         self._faults_applied = False
         self._last_cmd_t: float | None = None
         self._timed_out = False
         self._t_prev: float | None = None
 
-    @staticmethod
-    def make_port(bus: can.BusABC, codec: Codec) -> BusPort:
-        """The bus port with this node's receive and transmit sets."""
-        return BusPort(bus, codec, RX, TX)
-
-    def tick(self, now: float) -> None:
+    def step(self, now: float, k: int, frames: Sequence[Decoded], rx: RxStats, loop: LoopView) -> list[Frame]:
         act = self.actuator
-        for frame in self.port.poll():
+        for frame in frames:
             sig = frame.signals
             if frame.name == "WG_Command":
                 act.command(now, sig["Command_Duty"], sig["Command_Mode"] == 1)
@@ -80,7 +95,7 @@ class EmulatorNode(Node):
                 try:
                     self.engine.command(sig["EngineCmd_Speed"], sig["EngineCmd_Throttle"], sig["EngineCmd_RampRate"])
                 except ConfigError:  # in the DBC's range, beyond the engine's: counted, not obeyed
-                    self.port.stats.counters("HIL_EngineCmd").refused += 1
+                    rx.counters("HIL_EngineCmd").refused += 1
             elif frame.name == "HIL_FaultInject":
                 self.faults.request(
                     now,
@@ -104,7 +119,7 @@ class EmulatorNode(Node):
         eng.step(dt)
         act.set_engine(eng.load_pct, eng.pulsation_hz)
         act.advance_to(now)
-        port = self.port
+        out = self.out
         busy = faults.busy
         # the sensor sees the flap's flutter on top of the shaft position (emulator.electric)
         theta = act.sensed_theta() if self._flutter else act.theta
@@ -122,19 +137,17 @@ class EmulatorNode(Node):
             "Feedback_Temperature": min(max(act.winding_c, -40.0), 215.0),
         }
         if busy:
-            fid, data = port.encode_next("WG_Feedback", feedback)
-            spec = port.codec.spec("WG_Feedback")
-            for out_id, out in faults.transmit(now, "WG_Feedback", fid, data, spec.data_id):
-                port.send_frame(out_id, out, now)
+            fid, data = out.encode_next("WG_Feedback", feedback)
+            for out_id, frame_data in faults.transmit(now, "WG_Feedback", fid, data, self._feedback_data_id):
+                out.raw(out_id, frame_data)
             for i in range(faults.babble()):
                 # a babbling node: the highest-priority ID, full 8 bytes, back to back
-                port.send_frame(0x001, bytes([i & 0xFF] * 8), now)
+                out.raw(0x001, bytes([i & 0xFF] * 8))
         else:
-            port.send("WG_Feedback", feedback, now)
-        k = self.k
+            out.send("WG_Feedback", feedback)
         if k % 10 == 0:
             if not (busy and faults.suppress("ENG_Status")):
-                port.send(
+                out.send(
                     "ENG_Status",
                     {
                         "Engine_Running": 1 if eng.running else 0,
@@ -142,9 +155,8 @@ class EmulatorNode(Node):
                         "Engine_Throttle": eng.throttle_pct,
                         "Engine_Load": eng.load_pct,
                     },
-                    now,
                 )
-            port.send(
+            out.send(
                 "HIL_Truth",
                 {
                     "Truth_AtStop": act.in_contact,
@@ -152,9 +164,8 @@ class EmulatorNode(Node):
                     "Truth_Speed": min(max(act.speed_pct_s, -3000.0), 3000.0),
                     "Truth_AppliedDuty": act.applied_duty_pct,
                 },
-                now,
             )
-            port.send(
+            out.send(
                 "HIL_TruthAux",
                 {
                     "TruthAux_Sealed": 1 if act.sealed else 0,
@@ -163,10 +174,9 @@ class EmulatorNode(Node):
                     "TruthAux_ActuatorPressure": min(max(getattr(act, "actuator_kpa", 0.0), 0.0), 127.5),
                     "TruthAux_TankPressure": min(max(getattr(act, "tank_kpa", 0.0), 0.0), 127.5),
                 },
-                now,
             )
         if k % 100 == 0:
-            port.send(
+            out.send(
                 "HIL_FaultStatus",
                 {
                     "FaultStatus_Enabled": 1 if self.fault_injection else 0,
@@ -175,6 +185,6 @@ class EmulatorNode(Node):
                     "FaultStatus_Accepted": min(faults.accepted, 65535),
                     "FaultStatus_Refused": min(faults.refused + faults.rejected, 65535),
                 },
-                now,
             )
-            publish_loop_stats(port, "ACT_LoopStats", "ActLoop", self.loop_stats, now)
+            out.send("ACT_LoopStats", loop_stats_values("ActLoop", loop))
+        return out.take()

@@ -1,48 +1,76 @@
-"""The ECU node: the ECU application behind the DBC.
+"""The ECU's step: the ECU application behind the DBC, sans-IO.
 
-Per 1 ms tick: take feedback, demand and engine frames, run one controller
+Per 1 ms step: take feedback, demand and engine frames, run one controller
 sample, send WG_Command; every 10 ms ECU_Status and one ECU_Dtc (round
 robin), and at once the ECU_Dtc of every DTC whose status byte changed;
 every 100 ms ECU_Learn, one ECU_RxStats row and ECU_LoopStats.
+
+:data:`INPUTS` and :data:`OUTPUTS` say, as data, which DBC signals feed the
+application and which of its outputs each sent message carries (checked
+against the DBC by the tests).
 """
 
 from __future__ import annotations
 
-import can
+from collections.abc import Sequence
 
-from dbc.codec import Codec
+from dbc.codec import Codec, Decoded
+from dbc.rxstats import RxStats
+from dbc.step import Frame, LoopView, Transmitter, loop_stats_values
 from ecu.app import EcuApp, EcuConfig
 from ecu.diagnostics import Dtc
-from harness.runtime.clock import Clock
-from harness.runtime.drive import BusPort, Node, publish_loop_stats
 
 RX = ("WG_Feedback", "WG_Demand", "ENG_Status")
 TX = ("WG_Command", "ECU_Status", "ECU_Learn", "ECU_Dtc", "ECU_RxStats", "ECU_LoopStats")
 RXSTATS_INDEX = {"WG_Feedback": 0, "ENG_Status": 1, "WG_Demand": 2}
 
+# DBC signal -> EcuApp input, per received message (the arguments of on_feedback / on_demand / on_engine)
+INPUTS: dict[str, tuple[str, ...]] = {
+    "WG_Feedback": ("Feedback_SensorVoltage", "Feedback_MotorFault", "Feedback_OverTemp"),
+    "WG_Demand": ("Demand_Mode", "Demand_Position", "Demand_Request", "Demand_Duty"),
+    "ENG_Status": ("Engine_Speed", "Engine_Load"),
+}
+# EcuApp output -> DBC signal of WG_Command and ECU_Status
+OUTPUTS: dict[str, dict[str, str]] = {
+    "WG_Command": {"energised": "Command_Mode", "duty_pct": "Command_Duty"},
+    "ECU_Status": {
+        "mode": "Status_Mode",
+        "position_pct": "Status_Position",
+        "speed_pct_s": "Status_Speed",
+        "duty_pct": "Status_Duty",
+        "monitors.any_active": "Status_DtcActive",
+        "monitors.any_confirmed": "Status_DtcConfirmed",
+        "boost_limit": "Status_BoostLimitRequest",
+        "calibration.source": "Status_StopsLearned",
+        "pulsation_active": "Status_PulsationFilter",
+        "e2e_state": "Status_FeedbackE2E",
+    },
+}
 
-class EcuNode(Node):
-    """Controller side of the bench on one bus connection."""
+
+class EcuStep:
+    """Controller side of the bench: decoded frames in, frames out."""
 
     name = "ecu"
     period_s = 0.001
+    rx = RX
+    tx = TX
 
-    def __init__(self, clock: Clock, bus_port: BusPort, config: EcuConfig | None = None) -> None:
-        super().__init__(clock, bus_port)
+    def __init__(self, codec: Codec, config: EcuConfig | None = None) -> None:
         self.app = EcuApp(config)
+        self.out = Transmitter(codec, TX)
         self._rx_row = 0
         self._dtc_row = 0
+        self._fb_ok = 0  # the feedback's receive counters at the last step
+        self._fb_bad = 0
 
-    @staticmethod
-    def make_port(bus: can.BusABC, codec: Codec) -> BusPort:
-        """The bus port with this node's receive and transmit sets."""
-        return BusPort(bus, codec, RX, TX)
-
-    def tick(self, now: float) -> None:
+    def step(self, now: float, k: int, frames: Sequence[Decoded], rx: RxStats, loop: LoopView) -> list[Frame]:
         app = self.app
-        fb = self.port.stats.per_message["WG_Feedback"]
-        fb_ok, fb_bad = fb.ok, fb.errors
-        for frame in self.port.poll():
+        fb = rx.per_message["WG_Feedback"]
+        # the E2E state machine sees this step's verdicts on the feedback; the port counted them on receipt
+        fb_ok, fb_bad = fb.ok - self._fb_ok, fb.errors - self._fb_bad
+        self._fb_ok, self._fb_bad = fb.ok, fb.errors
+        for frame in frames:
             sig = frame.signals
             if frame.name == "WG_Feedback":
                 app.on_feedback(
@@ -54,29 +82,27 @@ class EcuNode(Node):
                 )
             elif frame.name == "ENG_Status":
                 app.on_engine(now, sig["Engine_Speed"], sig["Engine_Load"])
-        app.on_feedback_e2e(now, fb.ok - fb_ok, fb.errors - fb_bad)
+        app.on_feedback_e2e(now, fb_ok, fb_bad)
         energised, duty = app.step(now)
-        port = self.port
-        port.send(
-            "WG_Command", {"Command_Mode": 1 if energised else 0, "Command_Duty": min(max(duty, 0.0), 100.0)}, now
-        )
-        k = self.k
+        out = self.out
+        out.send("WG_Command", {"Command_Mode": 1 if energised else 0, "Command_Duty": min(max(duty, 0.0), 100.0)})
         changed = app.monitors.changed
         if changed:
             for dtc in dict.fromkeys(changed):  # each changed DTC once, in order
-                self._send_dtc(dtc, now)
+                self._send_dtc(dtc)
             changed.clear()
         if k % 10 == 0:
-            self._send_status(now)
+            self._send_status()
             dtcs = list(app.monitors.dtcs.values())
-            self._send_dtc(dtcs[self._dtc_row % len(dtcs)], now)
+            self._send_dtc(dtcs[self._dtc_row % len(dtcs)])
             self._dtc_row += 1
         if k % 100 == 0:
-            self._send_slow(now)
+            self._send_slow(rx, loop)
+        return out.take()
 
-    def _send_status(self, now: float) -> None:
+    def _send_status(self) -> None:
         app = self.app
-        self.port.send(
+        self.out.send(
             "ECU_Status",
             {
                 "Status_Mode": int(app.mode),
@@ -90,12 +116,11 @@ class EcuNode(Node):
                 "Status_PulsationFilter": 1 if app.pulsation_active else 0,
                 "Status_FeedbackE2E": int(app.e2e_state),
             },
-            now,
         )
 
-    def _send_dtc(self, dtc: Dtc, now: float) -> None:
+    def _send_dtc(self, dtc: Dtc) -> None:
         st = dtc.status
-        self.port.send(
+        self.out.send(
             "ECU_Dtc",
             {
                 "Dtc_Index": int(dtc.id),
@@ -110,14 +135,13 @@ class EcuNode(Node):
                 "Dtc_WarningIndicator": (st >> 7) & 1,
                 "Dtc_Occurrences": dtc.occurrences,
             },
-            now,
         )
 
-    def _send_slow(self, now: float) -> None:
+    def _send_slow(self, stats: RxStats, loop: LoopView) -> None:
         app = self.app
-        port = self.port
+        out = self.out
         cal = app.calibration
-        port.send(
+        out.send(
             "ECU_Learn",
             {
                 "Learn_State": int(app.learn_state),
@@ -125,12 +149,10 @@ class EcuNode(Node):
                 "Learn_StopVoltageOpen": cal.v_open,
                 "Learn_Duration": min(app.autofind.duration_s if app.autofind else app.learn_duration_s, 65.535),
             },
-            now,
         )
         names = [*list(RXSTATS_INDEX), "UNKNOWN_ID"]
         name = names[self._rx_row % len(names)]
         self._rx_row += 1
-        stats = port.stats
         if name == "UNKNOWN_ID":
             row = {
                 "RxStats_Message": 255,
@@ -150,5 +172,5 @@ class EcuNode(Node):
                 "RxStats_SequenceErrors": min(c.sequence_errors, 255),
                 "RxStats_Malformed": min(c.length_errors + c.out_of_range, 255),
             }
-        port.send("ECU_RxStats", row, now)
-        publish_loop_stats(port, "ECU_LoopStats", "EcuLoop", self.loop_stats, now)
+        out.send("ECU_RxStats", row)
+        out.send("ECU_LoopStats", loop_stats_values("EcuLoop", loop))
