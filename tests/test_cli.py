@@ -74,11 +74,38 @@ def test_perf_prints_the_real_time_factor(capsys: pytest.CaptureFixture[str]) ->
 
 
 def test_every_command_prints_its_help(capsys: pytest.CaptureFixture[str]) -> None:
-    from harness.cli import COMMANDS, main
+    from harness.cli import command_names
 
-    assert len(COMMANDS) >= 15
-    for name in COMMANDS:
+    names = command_names()
+    assert len(names) >= 15
+    for name in names:
         with pytest.raises(SystemExit) as exit_:
             main([name, "--help"])
         assert exit_.value.code == 0, name
         assert capsys.readouterr().out.startswith("usage: wgbench " + name), name
+
+
+def test_no_cli_module_imports_the_cli_package() -> None:
+    """The parent loads its command modules; none of them imports it back (no import cycle)."""
+    import ast
+
+    import harness.cli
+
+    package = Path(harness.cli.__file__).parent
+    offenders = []
+    for path in sorted(package.glob("*.py")):
+        if path.name in ("__init__.py", "__main__.py"):  # the package itself, and `python -m harness.cli`
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:  # relative to harness.cli
+                    base = ".".join(["harness", "cli"][: 3 - node.level] + ([base] if base else []))
+                names = [base] + [f"{base}.{a.name}" for a in node.names]
+            else:
+                continue
+            offenders += [f"{path.name}:{node.lineno}" for n in names if n == "harness.cli"]
+    assert offenders == []
+    assert len(list(package.glob("*.py"))) >= 10

@@ -1,0 +1,20 @@
+"""``wgbench busload``: the bus load the DBC's cycle times imply."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``busload``."""
+    help_text = "bus load the DBC's cycle times imply, nominal and with worst-case bit stuffing"
+    p = subparsers.add_parser("busload", help=help_text, description=help_text)
+    p.add_argument("--bitrate", type=int, help="bit/s (default: the DBC's Baudrate, 500000)")
+    p.set_defaults(handler=_busload)
+
+
+def _busload(args: argparse.Namespace) -> int:
+    from harness.analysis.busload import bus_load, format_bus_load
+
+    print(format_bus_load(bus_load(bitrate=args.bitrate)))
+    return 0

@@ -1,0 +1,87 @@
+"""``wgbench perf``: the benchmarks (simulated time; ``--realtime``; ``--floor``)."""
+
+from __future__ import annotations
+
+import argparse
+
+from harness.cli.args import BusOptions, Scheduling, add_bus_arguments, add_scheduling_arguments, add_seed_argument
+from harness.runtime.rtclock import DEFAULT_HOLD_S, DEFAULT_SLICE_S
+
+
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``perf``."""
+    help_text = "benchmark: real-time factor of the simulated-time bench (--realtime: real-time bench)"
+    p = subparsers.add_parser("perf", help=help_text, description=help_text)
+    p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per run (default 10)")
+    p.add_argument(
+        "--repeat",
+        type=int,
+        default=None,
+        help="runs; the best and the median are reported (default 3; with --realtime 1, and more runs add "
+        "their median and range)",
+    )
+    p.add_argument(
+        "--interface",
+        default="wgsim",
+        choices=["wgsim", "virtual"],
+        help="python-can interface for the in-process bus (default wgsim)",
+    )
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="instead: emulator and ECU as processes on a real bus (udp_multicast on lo unless --bus), "
+        "--seconds of wall time; prints lateness, CPU, lost frames, command->feedback latency",
+    )
+    p.add_argument(
+        "--floor",
+        action="store_true",
+        help="instead: what a 1 kHz node costs on --bus before it computes anything (wake-up, one frame "
+        "sent, a poll), --seconds per stage",
+    )
+    add_bus_arguments(
+        p,
+        help_text="with --realtime/--floor: python-can bus (default udp_multicast:239.74.71.1)",
+        lan_multicast=False,
+    )
+    add_seed_argument(p, 1, "with --realtime: unit serial (default 1)")
+    add_scheduling_arguments(
+        p,
+        spin_default_s=0.0,
+        help_text={
+            "spin_us": "with --realtime: nodes' busy-wait per tick (us)",
+            "rt_priority": "with --realtime: run the nodes SCHED_FIFO at this priority",
+            "slice_us": f"with --realtime: the nodes' fair-scheduler slice in us (default "
+            f"{DEFAULT_SLICE_S * 1e6:g}; 0: the kernel's default)",
+            "loop_every_ms": f"with --realtime/--floor: the nodes give their event loop a turn every this many "
+            f"ms of ticks (default {DEFAULT_HOLD_S * 1e3:g}; 0: after every tick)",
+        },
+    )
+    p.set_defaults(handler=_perf)
+
+
+def _perf(args: argparse.Namespace) -> int:
+    bus = BusOptions.from_namespace(args)
+    sched = Scheduling.from_namespace(args)
+    if args.floor:
+        from harness.perf.floor import print_floor
+
+        print_floor(args.seconds, bus.spec, sched.rt_priority, slice_s=sched.slice_s, hold_s=sched.hold_s)
+        return 0
+    if args.realtime:
+        from harness.perf.realtime import print_realtime_perf
+
+        print_realtime_perf(
+            args.seconds,
+            bus.spec,
+            args.seed,
+            sched.spin_s,
+            sched.rt_priority,
+            slice_s=sched.slice_s,
+            hold_s=sched.hold_s,
+            repeat=1 if args.repeat is None else args.repeat,
+        )
+        return 0
+    from harness.perf.sim import print_sim_perf
+
+    print_sim_perf(args.seconds, 3 if args.repeat is None else args.repeat, args.interface)
+    return 0

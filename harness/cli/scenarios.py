@@ -1,0 +1,76 @@
+"""``wgbench scenarios``, ``run`` and ``demo``: the named scenarios in simulated time."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from dbc.errors import BenchError
+from harness.cli.args import add_seed_argument
+
+
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``scenarios``, ``run`` and ``demo``."""
+    help_text = "list the named scenarios"
+    p = subparsers.add_parser("scenarios", help=help_text, description=help_text)
+    p.set_defaults(handler=_scenarios)
+
+    help_text = "run a scenario in simulated time, print its metrics"
+    p = subparsers.add_parser("run", help=help_text, description=help_text)
+    p.add_argument("scenario", help="scenario name (see `wgbench scenarios`)")
+    add_seed_argument(p, 1, "unit and noise seed (default 1)")
+    p.add_argument("--log", type=Path, help="record every frame (.log candump, .asc, .blf, ... by extension)")
+    p.add_argument("--plot", type=Path, help="write a plot in the paper's layout (.png)")
+    p.set_defaults(handler=_run)
+
+    help_text = "the paper's fig. 14 and 15 steps at 2400 rpm: metrics, candump logs, plots"
+    p = subparsers.add_parser("demo", help=help_text, description=help_text)
+    p.add_argument("--out", type=Path, default=Path("out"), help="folder for logs and plots (default ./out)")
+    add_seed_argument(p, 1)
+    p.set_defaults(handler=_demo)
+
+
+def _scenarios(args: argparse.Namespace) -> int:
+    from harness.experiments.scenarios import SCENARIOS
+
+    width = max(len(n) for n in SCENARIOS)
+    for name, scn in SCENARIOS.items():
+        print(f"{name:<{width}}  {scn.description}")
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    from harness.experiments.report import print_result
+    from harness.experiments.scenarios import run_scenario
+
+    result = run_scenario(args.scenario, seed=args.seed, record=args.log)
+    print_result(result)
+    if args.log:
+        print(f"log: {args.log}")
+    if args.plot:
+        from harness.analysis.plot import plot_run
+
+        plot_run(result.trace, args.plot, title=f"{result.scenario.name}: {result.scenario.description}")
+        print(f"plot: {args.plot}")
+    return 0 if result.passed else 3
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from harness.analysis.plot import plot_run
+    from harness.experiments.report import print_result
+    from harness.experiments.scenarios import run_scenario
+
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise BenchError(f"cannot create {args.out}: {err.strerror}") from err
+    ok = True
+    for name in ("fig14", "fig15"):
+        log = args.out / f"{name}.log"
+        result = run_scenario(name, seed=args.seed, record=log)
+        print_result(result)
+        png = plot_run(result.trace, args.out / f"{name}.png", title=f"{name}: {result.scenario.description}")
+        print(f"log: {log}   plot: {png}\n")
+        ok &= result.passed
+    print("decode a log with:  cantools decode dbc/wastegate.dbc < out/fig14.log | less")
+    return 0 if ok else 3
