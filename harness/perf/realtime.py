@@ -37,10 +37,11 @@ from dbc.codec import Receiver, default_codec
 from dbc.e2e import E2EStatus
 from dbc.errors import BenchTimeoutError
 from harness.buses.factory import TEST_GROUP, open_bus
+from harness.cli.args import Scheduling
 from harness.nodes.vehicle import TX as HIL_TX
 from harness.nodes.vehicle import HilNode
 from harness.realtime.process import PHASE_S
-from harness.realtime.procs import Child, Supervisor, scheduling_argv, wgbench_argv
+from harness.realtime.procs import Child, Supervisor, wgbench_argv
 from harness.runtime.rtclock import (
     DEFAULT_HOLD_S,
     DEFAULT_SLICE_S,
@@ -158,8 +159,7 @@ async def measure(
     bus = open_bus(bus_spec)  # the loopback check, before any child starts
     with tempfile.TemporaryDirectory(prefix="wgbench-perf-") as tmp:
         stats = {name: Path(tmp) / f"{name}.json" for name in ("emulator", "ecu")}
-        common = ["--bus", bus_spec, "--seed", str(seed), "--spin-us", f"{spin_s * 1e6:g}"]
-        common += scheduling_argv(rt_priority, slice_s, hold_s)
+        common = ["--bus", bus_spec, "--seed", str(seed), *Scheduling(spin_s, rt_priority, slice_s, hold_s).argv()]
         children = [Child(n, wgbench_argv(n, *common, "--stats-out", str(stats[n]))) for n in ("emulator", "ecu")]
         try:
             async with Supervisor(children, echo=False) as sup:

@@ -28,18 +28,6 @@ _PR_SET_PDEATHSIG = 1
 _LAUNCH = "import sys; from harness.cli import main; sys.exit(main())"
 
 
-def scheduling_argv(rt_priority: int, slice_s: float, hold_s: float) -> list[str]:
-    """The node commands' scheduling options, for a launcher to pass on to its children."""
-    return [
-        "--rt-priority",
-        str(rt_priority),
-        "--slice-us",
-        f"{slice_s * 1e6:g}",
-        "--loop-every-ms",
-        f"{hold_s * 1e3:g}",
-    ]
-
-
 def wgbench_argv(*args: str) -> list[str]:
     """argv that runs ``wgbench args...`` with this interpreter."""
     return [sys.executable, "-c", _LAUNCH, *args]
