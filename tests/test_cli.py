@@ -109,3 +109,73 @@ def test_no_cli_module_imports_the_cli_package() -> None:
             offenders += [f"{path.name}:{node.lineno}" for n in names if n == "harness.cli"]
     assert offenders == []
     assert len(list(package.glob("*.py"))) >= 10
+
+
+@pytest.mark.parametrize(
+    ("argv", "option"),
+    [
+        (["perf", "--seconds", "nan"], "--seconds"),
+        (["perf", "--seconds", "inf"], "--seconds"),
+        (["perf", "--seconds", "0"], "--seconds"),
+        (["perf", "--seconds", "-1"], "--seconds"),
+        (["perf", "--repeat", "0"], "--repeat"),
+        (["perf", "--repeat", "two"], "--repeat"),
+        (["status", "--duration", "nan"], "--duration"),
+        (["status", "--duration", "0"], "--duration"),
+        (["monitor", "--duration", "-1"], "--duration"),
+        (["record", "never.log", "--duration", "inf"], "--duration"),
+        (["demand", "50", "--duration", "nan"], "--duration"),
+        (["busload", "--bitrate", "0"], "--bitrate"),
+        (["busload", "--bitrate", "-5"], "--bitrate"),
+        (["busload", "--bitrate", "fast"], "--bitrate"),
+        (["fuzz", "--frames", "0"], "--frames"),
+        (["bench", "--grace", "-1"], "--grace"),
+        (["bench", "--grace", "nan"], "--grace"),
+        (["demand", "--profile", "steps.csv", "--hold", "-0.5"], "--hold"),
+        (["emulator", "--spin-us", "-1"], "--spin-us"),
+        (["perf", "--spin-us", "nan"], "--spin-us"),
+        (["ecu", "--slice-us", "nan"], "--slice-us"),
+        (["ecu", "--slice-us", "-100"], "--slice-us"),
+        (["demand", "50", "--loop-every-ms", "-1"], "--loop-every-ms"),
+        (["bench", "--loop-every-ms", "inf"], "--loop-every-ms"),
+        (["bench", "--rt-priority", "100"], "--rt-priority"),
+        (["perf", "--rt-priority", "-1"], "--rt-priority"),
+        (["emulator", "--rt-priority", "1.5"], "--rt-priority"),
+        (["demand", "50", "--rpm", "-100"], "--rpm"),
+        (["demand", "50", "--rpm", "nan"], "--rpm"),
+        (["demand", "50", "--throttle", "101"], "--throttle"),
+        (["demand", "50", "--throttle", "-1"], "--throttle"),
+        (["demand", "101"], "position"),
+        (["demand", "-1"], "position"),
+        (["demand", "nan"], "position"),
+    ],
+)
+def test_a_bad_number_is_refused_in_one_line(argv: list[str], option: str, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    lines = captured.err.splitlines()
+    # argparse's usage, then the one error line
+    assert lines[0].startswith(f"usage: wgbench {argv[0]} ")
+    errors = [line for line in lines if "error:" in line]
+    assert errors == [lines[-1]], captured.err
+    assert lines[-1].startswith(f"wgbench {argv[0]}: error: argument {option}: "), lines[-1]
+    assert repr(argv[argv.index(option) + 1] if option.startswith("-") else argv[1]) in lines[-1]
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["perf", "--seconds", "0.5", "--repeat", "1", "--spin-us", "0", "--slice-us", "0", "--loop-every-ms", "0"],
+        ["demand", "0", "--rpm", "0", "--throttle", "100", "--hold", "0"],
+        ["demand", "100", "--throttle", "0", "--rt-priority", "99"],
+        ["bench", "--grace", "0", "--rt-priority", "0"],
+        ["status", "--duration", "1e-3"],
+    ],
+)
+def test_the_edge_numbers_are_accepted(argv: list[str]) -> None:
+    from harness.cli import build_parser
+
+    build_parser().parse_args(argv)  # no SystemExit

@@ -5,16 +5,80 @@
 * the node scheduling options: ``--spin-us``, ``--rt-priority``,
   ``--slice-us``, ``--loop-every-ms``, read back as a :class:`Scheduling`
   (in seconds), which also builds them again for a launcher's children;
-* the unit: ``--seed``, whose default and help each command chooses.
+* the unit: ``--seed``, whose default and help each command chooses;
+* the number checks every numeric option uses as its ``type=``: each
+  refuses NaN, infinities and values that mean nothing for that option
+  with one argparse error line (exit 2).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 from harness.runtime.rtclock import DEFAULT_HOLD_S, DEFAULT_SLICE_S, DEFAULT_SPIN_S
+
+
+# --- numbers ------------------------------------------------------------------------
+def finite_float(text: str) -> float:
+    """A finite number (no NaN, no infinity)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0."""
+    value = finite_float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be greater than 0, not {text!r}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    """A finite number >= 0."""
+    value = finite_float(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, not {text!r}")
+    return value
+
+
+def percent(text: str) -> float:
+    """A finite number from 0 to 100."""
+    value = finite_float(text)
+    if not 0 <= value <= 100:
+        raise argparse.ArgumentTypeError(f"must be from 0 to 100 (%), not {text!r}")
+    return value
+
+
+def _integer(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1."""
+    value = _integer(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be 1 or more, not {text!r}")
+    return value
+
+
+def rt_priority(text: str) -> int:
+    """A SCHED_FIFO priority, 1..99, or 0 for none."""
+    value = _integer(text)
+    if not 0 <= value <= 99:
+        raise argparse.ArgumentTypeError(f"must be from 0 (none) to 99, not {text!r}")
+    return value
+
 
 # --- the bus ------------------------------------------------------------------------
 BUS_HELP = (
@@ -77,11 +141,17 @@ def add_scheduling_arguments(
     """
     helps = {**SCHEDULING_HELP, **(help_text or {})}
     if spin_default_s is not None:
-        parser.add_argument("--spin-us", type=float, default=spin_default_s * 1e6, help=helps["spin_us"])
-    parser.add_argument("--rt-priority", type=int, default=0, metavar="N", help=helps["rt_priority"])
-    parser.add_argument("--slice-us", type=float, default=DEFAULT_SLICE_S * 1e6, metavar="US", help=helps["slice_us"])
+        parser.add_argument("--spin-us", type=non_negative_float, default=spin_default_s * 1e6, help=helps["spin_us"])
+    parser.add_argument("--rt-priority", type=rt_priority, default=0, metavar="N", help=helps["rt_priority"])
     parser.add_argument(
-        "--loop-every-ms", type=float, default=DEFAULT_HOLD_S * 1e3, metavar="MS", help=helps["loop_every_ms"]
+        "--slice-us", type=non_negative_float, default=DEFAULT_SLICE_S * 1e6, metavar="US", help=helps["slice_us"]
+    )
+    parser.add_argument(
+        "--loop-every-ms",
+        type=non_negative_float,
+        default=DEFAULT_HOLD_S * 1e3,
+        metavar="MS",
+        help=helps["loop_every_ms"],
     )
 
 

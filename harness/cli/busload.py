@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 
+from harness.cli.args import positive_int
+
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """``busload``."""
     help_text = "bus load the DBC's cycle times imply, nominal and with worst-case bit stuffing"
     p = subparsers.add_parser("busload", help=help_text, description=help_text)
-    p.add_argument("--bitrate", type=int, help="bit/s (default: the DBC's Baudrate, 500000)")
+    p.add_argument("--bitrate", type=positive_int, help="bit/s (default: the DBC's Baudrate, 500000)")
     p.set_defaults(handler=_busload)
 
 

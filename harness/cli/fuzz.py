@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import argparse
 
-from dbc.errors import BenchError
-from harness.cli.args import add_seed_argument
+from harness.cli.args import add_seed_argument, positive_int
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """``fuzz``."""
     help_text = "fuzz every receive path: unhandled exceptions and state corrupted by rejected frames"
     p = subparsers.add_parser("fuzz", help=help_text, description=help_text)
-    p.add_argument("--frames", type=int, default=1_000_000, help="fuzz frames per check (default 10^6)")
+    p.add_argument("--frames", type=positive_int, default=1_000_000, help="fuzz frames per check (default 10^6)")
     add_seed_argument(p, 0)
     p.set_defaults(handler=_fuzz)
 
@@ -20,8 +19,6 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 def _fuzz(args: argparse.Namespace) -> int:
     from harness.experiments.fuzz import fuzz
 
-    if args.frames < 1:
-        raise BenchError("--frames must be at least 1")
     bad = 0
     for integrity, title in ((False, "robustness (valid CRCs mixed in)"), (True, "integrity (must-reject frames)")):
         r = fuzz(args.frames, seed=args.seed, integrity=integrity)

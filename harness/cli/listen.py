@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from harness.cli.args import BusOptions, add_bus_arguments
+from harness.cli.args import BusOptions, add_bus_arguments, positive_float
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -13,7 +13,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     help_text = "live decoded view of the latest value of every signal (any python-can bus)"
     p = subparsers.add_parser("monitor", help=help_text, description=help_text)
     add_bus_arguments(p)
-    p.add_argument("--duration", type=float, help="listen this many seconds, print the table once, exit")
+    p.add_argument("--duration", type=positive_float, help="listen this many seconds, print the table once, exit")
     p.add_argument("--once", action="store_true", help="listen 0.5 s (five cycles of the slowest message), print once")
     p.set_defaults(handler=_monitor)
 
@@ -21,13 +21,13 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p = subparsers.add_parser("record", help=help_text, description=help_text)
     p.add_argument("path", type=Path, help="output file; format by extension (.log candump, .asc, .blf, .csv, ...)")
     add_bus_arguments(p)
-    p.add_argument("--duration", type=float, help="stop after this many seconds (default: Ctrl-C / SIGTERM)")
+    p.add_argument("--duration", type=positive_float, help="stop after this many seconds (default: Ctrl-C / SIGTERM)")
     p.set_defaults(handler=_record)
 
     help_text = "loop and receive statistics of the running nodes, read from the bus"
     p = subparsers.add_parser("status", help=help_text, description=help_text)
     add_bus_arguments(p)
-    p.add_argument("--duration", type=float, default=0.6, help="seconds to listen (default 0.6)")
+    p.add_argument("--duration", type=positive_float, default=0.6, help="seconds to listen (default 0.6)")
     p.set_defaults(handler=_status)
 
 

@@ -13,7 +13,16 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from harness.cli.args import BusOptions, Scheduling, add_bus_arguments, add_scheduling_arguments, add_seed_argument
+from harness.cli.args import (
+    BusOptions,
+    Scheduling,
+    add_bus_arguments,
+    add_scheduling_arguments,
+    add_seed_argument,
+    non_negative_float,
+    percent,
+    positive_float,
+)
 
 if TYPE_CHECKING:
     from harness.realtime.process import NodeBuilder, Script
@@ -35,12 +44,18 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     help_text = "real time: play the vehicle side (position demand, engine speed, profiles)"
     p = subparsers.add_parser("demand", help=help_text, description=help_text)
     add_bus_arguments(p)
-    p.add_argument("position", type=float, nargs="?", help="closed-loop position demand in %% (100 = closed)")
+    p.add_argument("position", type=percent, nargs="?", help="closed-loop position demand in %% (100 = closed)")
     p.add_argument("--profile", type=Path, help="time,demand,rpm[,throttle] steps (text/CSV or .json)")
-    p.add_argument("--rpm", type=float, help="engine speed to request (default: leave the engine as it is)")
-    p.add_argument("--throttle", type=float, default=25.0, help="throttle %% with --rpm or a profile (default 25)")
-    p.add_argument("--duration", type=float, help="stop after this many seconds (default: Ctrl-C; profile: its end)")
-    p.add_argument("--hold", type=float, default=0.5, help="seconds to hold a profile's last step (default 0.5)")
+    p.add_argument(
+        "--rpm", type=non_negative_float, help="engine speed to request (default: leave the engine as it is)"
+    )
+    p.add_argument("--throttle", type=percent, default=25.0, help="throttle %% with --rpm or a profile (default 25)")
+    p.add_argument(
+        "--duration", type=positive_float, help="stop after this many seconds (default: Ctrl-C; profile: its end)"
+    )
+    p.add_argument(
+        "--hold", type=non_negative_float, default=0.5, help="seconds to hold a profile's last step (default 0.5)"
+    )
     add_scheduling_arguments(
         p, spin_default_s=0.0, help_text={"spin_us": "busy-wait before each 10 ms tick (default 0)"}
     )
@@ -54,7 +69,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     add_seed_argument(p, None, "unit serial for emulator and ECU calibration; omitted: nominal unit")
     p.add_argument("--fault-injection", action="store_true", help="the emulator honours HIL_FaultInject")
     p.add_argument("--record", type=Path, help="also record every frame to this file (.log/.asc/.blf/...)")
-    p.add_argument("--grace", type=float, default=3.0, help="seconds a child gets to stop before SIGKILL")
+    p.add_argument("--grace", type=non_negative_float, default=3.0, help="seconds a child gets to stop before SIGKILL")
     add_scheduling_arguments(p, spin_default_s=None)
     p.set_defaults(handler=_bench)
 

@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import argparse
 
-from harness.cli.args import BusOptions, Scheduling, add_bus_arguments, add_scheduling_arguments, add_seed_argument
+from harness.cli.args import (
+    BusOptions,
+    Scheduling,
+    add_bus_arguments,
+    add_scheduling_arguments,
+    add_seed_argument,
+    positive_float,
+    positive_int,
+)
 from harness.runtime.rtclock import DEFAULT_HOLD_S, DEFAULT_SLICE_S
 
 
@@ -12,10 +20,10 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     """``perf``."""
     help_text = "benchmark: real-time factor of the simulated-time bench (--realtime: real-time bench)"
     p = subparsers.add_parser("perf", help=help_text, description=help_text)
-    p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per run (default 10)")
+    p.add_argument("--seconds", type=positive_float, default=10.0, help="simulated seconds per run (default 10)")
     p.add_argument(
         "--repeat",
-        type=int,
+        type=positive_int,
         default=None,
         help="runs; the best and the median are reported (default 3; with --realtime 1, and more runs add "
         "their median and range)",
