@@ -179,3 +179,12 @@ def test_the_edge_numbers_are_accepted(argv: list[str]) -> None:
     from harness.cli import build_parser
 
     build_parser().parse_args(argv)  # no SystemExit
+
+
+def test_version_is_the_installed_distributions(capsys: pytest.CaptureFixture[str]) -> None:
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out == f"wgbench {version('wastegate-bench')}\n"

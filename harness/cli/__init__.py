@@ -21,9 +21,33 @@ from dbc.errors import BenchError
 SUBPARSERS = ("scenarios", "perf", "identify", "faults", "fuzz", "nodes", "listen", "busload")
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: print ``wgbench <version>`` (the installed distribution's) and exit."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS, **kwargs: object) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help="print the version and exit")
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: str | Sequence[object] | None,
+        option_string: str | None = None,
+    ) -> None:
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            text = version("wastegate-bench")
+        except PackageNotFoundError:
+            parser.exit(1, f"{parser.prog}: error: the wastegate-bench distribution is not installed\n")
+        print(f"{parser.prog} {text}")
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every command of every group in :data:`SUBPARSERS`."""
     parser = argparse.ArgumentParser(prog="wgbench", description="Wastegate position-control CAN bench")
+    parser.add_argument("--version", action=_VersionAction)
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in SUBPARSERS:
         importlib.import_module(f"{__name__}.{name}").add_subparser(subparsers)
