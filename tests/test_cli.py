@@ -188,3 +188,11 @@ def test_version_is_the_installed_distributions(capsys: pytest.CaptureFixture[st
         main(["--version"])
     assert exit_.value.code == 0
     assert capsys.readouterr().out == f"wgbench {version('wastegate-bench')}\n"
+
+
+def test_demo_names_the_folder_it_wrote(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out_dir = tmp_path / "demo-out"
+    assert main(["demo", "--out", str(out_dir)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert {p.name for p in out_dir.iterdir()} == {"fig14.log", "fig14.png", "fig15.log", "fig15.png"}
+    assert lines[-1] == f"decode a log with:  cantools decode dbc/wastegate.dbc < {out_dir / 'fig14.log'} | less"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 from pathlib import Path
 
 from dbc.errors import BenchError
@@ -72,5 +73,5 @@ def _demo(args: argparse.Namespace) -> int:
         png = plot_run(result.trace, args.out / f"{name}.png", title=f"{name}: {result.scenario.description}")
         print(f"log: {log}   plot: {png}\n")
         ok &= result.passed
-    print("decode a log with:  cantools decode dbc/wastegate.dbc < out/fig14.log | less")
+    print(f"decode a log with:  cantools decode dbc/wastegate.dbc < {shlex.quote(str(args.out / 'fig14.log'))} | less")
     return 0 if ok else 3
