@@ -74,11 +74,125 @@ def test_perf_prints_the_real_time_factor(capsys: pytest.CaptureFixture[str]) ->
 
 
 def test_every_command_prints_its_help(capsys: pytest.CaptureFixture[str]) -> None:
-    from harness.cli import COMMANDS, main
+    from harness.cli import command_names
 
-    assert len(COMMANDS) >= 15
-    for name in COMMANDS:
+    names = command_names()
+    assert len(names) >= 15
+    for name in names:
         with pytest.raises(SystemExit) as exit_:
             main([name, "--help"])
         assert exit_.value.code == 0, name
         assert capsys.readouterr().out.startswith("usage: wgbench " + name), name
+
+
+def test_no_cli_module_imports_the_cli_package() -> None:
+    """The parent loads its command modules; none of them imports it back (no import cycle)."""
+    import ast
+
+    import harness.cli
+
+    package = Path(harness.cli.__file__).parent
+    offenders = []
+    for path in sorted(package.glob("*.py")):
+        if path.name in ("__init__.py", "__main__.py"):  # the package itself, and `python -m harness.cli`
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:  # relative to harness.cli
+                    base = ".".join(["harness", "cli"][: 3 - node.level] + ([base] if base else []))
+                names = [base] + [f"{base}.{a.name}" for a in node.names]
+            else:
+                continue
+            offenders += [f"{path.name}:{node.lineno}" for n in names if n == "harness.cli"]
+    assert offenders == []
+    assert len(list(package.glob("*.py"))) >= 10
+
+
+@pytest.mark.parametrize(
+    ("argv", "option"),
+    [
+        (["perf", "--seconds", "nan"], "--seconds"),
+        (["perf", "--seconds", "inf"], "--seconds"),
+        (["perf", "--seconds", "0"], "--seconds"),
+        (["perf", "--seconds", "-1"], "--seconds"),
+        (["perf", "--repeat", "0"], "--repeat"),
+        (["perf", "--repeat", "two"], "--repeat"),
+        (["status", "--duration", "nan"], "--duration"),
+        (["status", "--duration", "0"], "--duration"),
+        (["monitor", "--duration", "-1"], "--duration"),
+        (["record", "never.log", "--duration", "inf"], "--duration"),
+        (["demand", "50", "--duration", "nan"], "--duration"),
+        (["busload", "--bitrate", "0"], "--bitrate"),
+        (["busload", "--bitrate", "-5"], "--bitrate"),
+        (["busload", "--bitrate", "fast"], "--bitrate"),
+        (["fuzz", "--frames", "0"], "--frames"),
+        (["bench", "--grace", "-1"], "--grace"),
+        (["bench", "--grace", "nan"], "--grace"),
+        (["demand", "--profile", "steps.csv", "--hold", "-0.5"], "--hold"),
+        (["emulator", "--spin-us", "-1"], "--spin-us"),
+        (["perf", "--spin-us", "nan"], "--spin-us"),
+        (["ecu", "--slice-us", "nan"], "--slice-us"),
+        (["ecu", "--slice-us", "-100"], "--slice-us"),
+        (["demand", "50", "--loop-every-ms", "-1"], "--loop-every-ms"),
+        (["bench", "--loop-every-ms", "inf"], "--loop-every-ms"),
+        (["bench", "--rt-priority", "100"], "--rt-priority"),
+        (["perf", "--rt-priority", "-1"], "--rt-priority"),
+        (["emulator", "--rt-priority", "1.5"], "--rt-priority"),
+        (["demand", "50", "--rpm", "-100"], "--rpm"),
+        (["demand", "50", "--rpm", "nan"], "--rpm"),
+        (["demand", "50", "--throttle", "101"], "--throttle"),
+        (["demand", "50", "--throttle", "-1"], "--throttle"),
+        (["demand", "101"], "position"),
+        (["demand", "-1"], "position"),
+        (["demand", "nan"], "position"),
+    ],
+)
+def test_a_bad_number_is_refused_in_one_line(argv: list[str], option: str, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    lines = captured.err.splitlines()
+    # argparse's usage, then the one error line
+    assert lines[0].startswith(f"usage: wgbench {argv[0]} ")
+    errors = [line for line in lines if "error:" in line]
+    assert errors == [lines[-1]], captured.err
+    assert lines[-1].startswith(f"wgbench {argv[0]}: error: argument {option}: "), lines[-1]
+    assert repr(argv[argv.index(option) + 1] if option.startswith("-") else argv[1]) in lines[-1]
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["perf", "--seconds", "0.5", "--repeat", "1", "--spin-us", "0", "--slice-us", "0", "--loop-every-ms", "0"],
+        ["demand", "0", "--rpm", "0", "--throttle", "100", "--hold", "0"],
+        ["demand", "100", "--throttle", "0", "--rt-priority", "99"],
+        ["bench", "--grace", "0", "--rt-priority", "0"],
+        ["status", "--duration", "1e-3"],
+    ],
+)
+def test_the_edge_numbers_are_accepted(argv: list[str]) -> None:
+    from harness.cli import build_parser
+
+    build_parser().parse_args(argv)  # no SystemExit
+
+
+def test_version_is_the_installed_distributions(capsys: pytest.CaptureFixture[str]) -> None:
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out == f"wgbench {version('wastegate-bench')}\n"
+
+
+def test_demo_names_the_folder_it_wrote(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out_dir = tmp_path / "demo-out"
+    assert main(["demo", "--out", str(out_dir)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert {p.name for p in out_dir.iterdir()} == {"fig14.log", "fig14.png", "fig15.log", "fig15.png"}
+    assert lines[-1] == f"decode a log with:  cantools decode dbc/wastegate.dbc < {out_dir / 'fig14.log'} | less"

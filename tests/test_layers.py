@@ -98,7 +98,7 @@ def layer_violations() -> list[str]:
     for module, path in MODULES.items():
         top = module.split(".")[0]
         for line, imported in _imports(module, path):
-            where = f"{path.relative_to(ROOT)}:{line}: {module} -> {imported}"
+            where = f"{path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}:{line}: {module} -> {imported}"
             if top in PURE_ALLOWED and imported.split(".")[0] in PURE_FORBIDDEN:
                 bad.append(f"{where} (the pure packages use no bus and no event loop)")
             target = _project(imported)

@@ -31,6 +31,7 @@ import selectors
 import sys
 import time
 from collections.abc import Awaitable, Callable, Coroutine
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from dbc.errors import ConfigError
@@ -214,3 +215,26 @@ def run_realtime(main: Callable[[], Coroutine[Any, Any, T]] | Callable[[], Await
     """Run ``main()`` to completion on a fresh realtime loop."""
     with asyncio.Runner(loop_factory=new_realtime_loop) as runner:
         return runner.run(main())  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class Scheduling:
+    """How a node process is scheduled, in seconds (the options are in us and ms)."""
+
+    spin_s: float = DEFAULT_SPIN_S
+    rt_priority: int = 0
+    slice_s: float = DEFAULT_SLICE_S
+    hold_s: float = DEFAULT_HOLD_S
+
+    def argv(self) -> list[str]:
+        """The node commands' options for this scheduling, for a launcher to pass on to its children."""
+        return [
+            "--spin-us",
+            f"{self.spin_s * 1e6:g}",
+            "--rt-priority",
+            str(self.rt_priority),
+            "--slice-us",
+            f"{self.slice_s * 1e6:g}",
+            "--loop-every-ms",
+            f"{self.hold_s * 1e3:g}",
+        ]
