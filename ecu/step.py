@@ -13,6 +13,7 @@ against the DBC by the tests).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import ClassVar
 
 from dbc.codec import Codec, Decoded
 from dbc.rxstats import RxStats
@@ -51,10 +52,10 @@ OUTPUTS: dict[str, dict[str, str]] = {
 class EcuStep:
     """Controller side of the bench: decoded frames in, frames out."""
 
-    name = "ecu"
-    period_s = 0.001
-    rx = RX
-    tx = TX
+    name: ClassVar[str] = "ecu"
+    period_s: ClassVar[float] = 0.001
+    rx: ClassVar[tuple[str, ...]] = RX
+    tx: ClassVar[tuple[str, ...]] = TX
 
     def __init__(self, codec: Codec, config: EcuConfig | None = None) -> None:
         self.app = EcuApp(config)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import random
 from collections.abc import Sequence
+from typing import ClassVar
 
 from dbc.codec import Codec, Decoded
 from dbc.errors import ConfigError
@@ -51,11 +52,11 @@ INPUTS: dict[str, dict[str, str]] = {
 class EmulatorStep:
     """Plant side of the bench: decoded frames in, frames out."""
 
-    name = "emulator"
-    period_s = 0.001
-    rx = RX
-    tx = TX
-    command_timeout_s = 0.05  # no WG_Command for this long: the actuator de-energises itself
+    name: ClassVar[str] = "emulator"
+    period_s: ClassVar[float] = 0.001
+    rx: ClassVar[tuple[str, ...]] = RX
+    tx: ClassVar[tuple[str, ...]] = TX
+    command_timeout_s: ClassVar[float] = 0.05  # no WG_Command for this long: the actuator de-energises itself
 
     def __init__(
         self,

@@ -1,0 +1,87 @@
+"""The bench's logs, byte for byte: the paper's figures and the fault matrix against recorded SHA-256 sums.
+
+``tests/data/log_hashes.json`` holds the SHA-256 of the candump logs of
+fig14, fig15, fig16, fig17-da and fig11 (units 1 and 3) and of every fault
+matrix case (unit 1).  A refactoring must leave every one of them as it was;
+a change of behaviour changes them on purpose, and then the file is
+regenerated with ``python tests/test_log_hashes.py`` and the reason goes in
+the commit.  Both the pure-Python and the compiled path are checked, each in
+a process of its own.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+DATA = Path(__file__).resolve().parent / "data" / "log_hashes.json"
+SCENARIOS = ("fig14", "fig15", "fig16", "fig17-da", "fig11")
+SEEDS = (1, 3)
+
+
+def record_logs(out: Path) -> dict[str, str]:
+    """Run every scenario and fault case of the set into ``out``; their SHA-256 by log name."""
+    from harness.experiments.faultmatrix import CASES, run_case
+    from harness.experiments.scenarios import run_scenario
+
+    hashes = {}
+    for seed in SEEDS:
+        for name in SCENARIOS:
+            path = out / f"{name}-s{seed}.log"
+            run_scenario(name, seed=seed, record=path)
+            hashes[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
+    for i, case in enumerate(CASES):
+        path = out / f"fault{i:02d}-s1.log"
+        run_case(case, seed=1, record=path)
+        hashes[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
+    return hashes
+
+
+@pytest.mark.parametrize("pure", [True, False], ids=["pure", "compiled"])
+def test_logs_are_byte_identical_to_the_recorded_ones(pure: bool, tmp_path: Path) -> None:
+    env = {k: v for k, v in os.environ.items() if k != "WGBENCH_PURE"}
+    if pure:
+        env["WGBENCH_PURE"] = "1"
+    proc = subprocess.run(
+        [sys.executable, __file__, "--print", str(tmp_path)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    *_, mode, payload = proc.stdout.strip().splitlines()
+    if not pure and not mode.startswith("compiled"):
+        pytest.skip(f"the compiled build is not usable here: {mode}")
+    got = json.loads(payload)
+    expected = json.loads(DATA.read_text())
+    assert sorted(got) == sorted(expected)
+    changed = sorted(name for name in expected if got[name] != expected[name])
+    assert changed == [], f"{mode}: logs differ from tests/data/log_hashes.json: {changed}"
+
+
+def _main(argv: list[str]) -> None:
+    from harness import native
+
+    native.activate()
+    if argv[:1] == ["--print"]:
+        hashes = record_logs(Path(argv[1]))
+        print(native.status())
+        print(json.dumps(hashes, sort_keys=True))
+        return
+    with tempfile.TemporaryDirectory() as tmp:
+        DATA.write_text(json.dumps(record_logs(Path(tmp)), indent=1, sort_keys=True) + "\n")
+    print(f"wrote {DATA}")
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    _main(sys.argv[1:])
