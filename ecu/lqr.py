@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from dbc.errors import ConfigError
 from ecu.model import Array
@@ -64,6 +63,8 @@ def design(A: Array, B: Array, q1: float, q2: float, qi: float = 0.0, r: float =
     else:
         Q = np.diag([q1, q2])
     R = np.array([[r]])
+    import scipy.linalg  # imported on use: the design runs once, the import would cost every start
+
     P = scipy.linalg.solve_continuous_are(A, B, Q, R)
     L = np.linalg.solve(R, B.T @ P)
     return LqrDesign(L=L, P=P, A=A, B=B, Q=Q, R=R)

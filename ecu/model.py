@@ -15,7 +15,6 @@ Sign: position % counts towards closed (100 % = closed) while a PWM above
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
 
 from dbc.errors import ConfigError
@@ -41,5 +40,7 @@ def zoh(A: Array, B: Array, Ts: float) -> tuple[Array, Array]:
     M = np.zeros((n + m, n + m))
     M[:n, :n] = A * Ts
     M[:n, n:] = B * Ts
+    import scipy.linalg  # imported on use: the design runs once, the import would cost every start
+
     E = scipy.linalg.expm(M)
     return E[:n, :n], E[:n, n:]

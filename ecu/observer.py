@@ -18,7 +18,6 @@ from collections import deque
 from typing import Protocol
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from ecu.model import Array
 
@@ -27,6 +26,9 @@ class FilterpyKalman:
     """Observer built on filterpy.kalman.KalmanFilter (the reference)."""
 
     def __init__(self, F: Array, G: Array, H: Array, Qn: Array, Rn: float, x0: Array, P0: Array) -> None:
+        # imported on use: filterpy pulls in scipy.stats, half a second at every start otherwise
+        from filterpy.kalman import KalmanFilter
+
         kf = KalmanFilter(dim_x=2, dim_z=1, dim_u=1)
         kf.F = F.copy()
         kf.B = G.copy()

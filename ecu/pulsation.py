@@ -55,7 +55,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from dbc.errors import ConfigError
 
@@ -107,6 +106,9 @@ class _Design:
 
 
 def _design(p: PulsationParams, f_hz: float) -> _Design:
+    # imported here: scipy.signal costs most of a second to import, and only the design needs it
+    from scipy import signal
+
     fs = 1.0 / p.Ts
     if p.kind == "ellip":
         sos = signal.ellip(p.order, p.rp_db, p.rs_db, f_hz, fs=fs, output="sos")

@@ -23,8 +23,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.optimize
-import scipy.signal
 from numpy.typing import NDArray
 
 from dbc.errors import ConfigError
@@ -76,6 +74,8 @@ def simulate_eq7(u_wg: Array, dt_s: float, T_wg: float, fmap: StaticMap, y0: flo
     a = math.exp(-dt_s / T_wg)
     start = x[0] if y0 is None else y0
     # y[k+1] = a y[k] + (1 - a) x[k]: the lag held over one sample (ZOH)
+    import scipy.signal  # imported on use: slow to import, needed only for identification
+
     y, _ = scipy.signal.lfilter([0.0, 1.0 - a], [1.0, -a], x, zi=[start])
     return np.asarray(y, dtype=float)
 
@@ -96,6 +96,8 @@ def fit_static_map(u_wg: Array, position_pct: Array) -> StaticMap:
 
     # the saturated model over all data places the dead-zone edges too;
     # soft-L1 keeps the hysteresis branches from dominating like outliers would
+    import scipy.optimize  # imported on use: identification only
+
     sol = scipy.optimize.least_squares(residual, [slope, icept], loss="soft_l1", f_scale=2.0)
     return StaticMap(float(sol.x[0]), float(sol.x[1]))
 
@@ -121,6 +123,8 @@ def fit_time_constant(u_wg: Array, position_pct: Array, dt_s: float, fmap: Stati
     def cost(log_t: float) -> float:
         y_hat = simulate_eq7(u_wg, dt_s, math.exp(log_t), fmap, y0=float(y[0]))
         return float(np.sum((y - y_hat) ** 2))
+
+    import scipy.optimize
 
     sol = scipy.optimize.minimize_scalar(cost, bounds=(math.log(0.005), math.log(5.0)), method="bounded")
     return float(math.exp(sol.x))
