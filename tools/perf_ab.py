@@ -1,0 +1,97 @@
+"""A/B benchmark of the simulated-time bench: this tree against a git revision, in alternating rounds.
+
+    python tools/perf_ab.py REV [--seconds 10] [--rounds 3]
+
+Checks ``REV`` out into a temporary worktree, builds its compiled hot path
+with its own ``tools/build_native.py``, then runs ``--seconds`` of bench
+time in each tree by turns (A, B, A, B, ...: a busy host's drift hits both
+alike) and prints each run's real-time factor and the best and median of
+both.  Each run is a fresh process with that tree first on ``sys.path``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# one run in a tree: its bench, its loader, its in-process interface, whatever its layout
+_RUN = r"""
+import importlib, sys, time
+import can.interfaces
+for mod in ("harness.buses.simbus", "harness.simbus"):  # the in-process interface, where this tree keeps it
+    try:
+        importlib.import_module(mod)
+    except ImportError:
+        continue
+    can.interfaces.BACKENDS["wgsim"] = (mod, "SimBus")
+    break
+try:
+    from harness import native  # an explicit loader ...
+    native.activate()
+except ImportError:
+    import dbc  # ... or the older one, activated on import
+perf = None
+for mod in ("harness.perf.sim", "harness.perf"):
+    try:
+        perf = importlib.import_module(mod)
+        break
+    except ImportError:
+        continue
+wall, frames = perf.sim_run(float(sys.argv[1]))
+try:
+    status = native.status()
+except NameError:
+    status = importlib.import_module("dbc.native").status()
+print(wall, frames, status.split(":")[0])
+"""
+
+
+def _run(tree: Path, seconds: float) -> tuple[float, int, str]:
+    out = subprocess.run(
+        [sys.executable, "-c", _RUN, str(seconds)],
+        cwd=tree,
+        env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin"},
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if out.returncode != 0:
+        raise SystemExit(f"perf_ab: the run in {tree} failed:\n{out.stderr[-2000:]}")
+    wall, frames, status = out.stdout.split(maxsplit=2)
+    return float(wall), int(frames), status.strip()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("rev", help="the git revision to compare with (e.g. main~3 or a commit)")
+    parser.add_argument("--seconds", type=float, default=10.0, help="bench seconds per run (default 10)")
+    parser.add_argument("--rounds", type=int, default=3, help="runs per tree (default 3)")
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="wgbench-ab-") as tmp:
+        other = Path(tmp) / "b"
+        subprocess.run(["git", "worktree", "add", "--detach", "-q", str(other), args.rev], cwd=ROOT, check=True)
+        try:
+            for tree in (ROOT, other):
+                subprocess.run([sys.executable, "tools/build_native.py"], cwd=tree, check=True, capture_output=True)
+            trees = {"this tree": ROOT, args.rev: other}
+            factors: dict[str, list[float]] = {name: [] for name in trees}
+            for r in range(args.rounds):
+                for name, tree in trees.items():
+                    wall, frames, status = _run(tree, args.seconds)
+                    factors[name].append(args.seconds / wall)
+                    print(f"round {r + 1}: {name:>12}: {args.seconds / wall:5.1f}x  ({frames} frames, {status})")
+            for name, f in factors.items():
+                print(f"{name:>12}: best {max(f):.1f}x, median {statistics.median(f):.1f}x real time")
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(other)], cwd=ROOT, check=False)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
