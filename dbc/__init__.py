@@ -1,21 +1,48 @@
-"""The bench's CAN contract: ``wastegate.dbc`` and its E2E-protected codec."""
+"""The bench's CAN contract: ``wastegate.dbc`` and its E2E-protected codec.
 
-from dbc import native
+The names below are loaded on first use, so that importing a light module
+of the package (``dbc.errors``) does not import the hot-path modules
+``dbc.codec`` and ``dbc.e2e`` before ``harness.native.activate()`` could
+serve their compiled builds.
+"""
 
-# before anything imports a hot-path module: the compiled builds, if they match their source
-native.activate()
+from __future__ import annotations
 
-from dbc.codec import DBC_PATH, Codec, Decoded, MessageSpec, Receiver, default_codec  # noqa: E402
-from dbc.e2e import E2EStatus, SequenceCheck, crc8_j1850, e2e_crc  # noqa: E402
-from dbc.errors import (  # noqa: E402
-    BenchError,
-    BenchTimeoutError,
-    BusSetupError,
-    CodecError,
-    ConfigError,
-    EncodeError,
-    UnknownMessageError,
-)
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from dbc.codec import DBC_PATH, Codec, Decoded, MessageSpec, Receiver, default_codec
+    from dbc.e2e import E2EStatus, SequenceCheck, crc8_j1850, e2e_crc
+    from dbc.errors import (
+        BenchError,
+        BenchTimeoutError,
+        BusSetupError,
+        CodecError,
+        ConfigError,
+        EncodeError,
+        UnknownMessageError,
+    )
+
+_WHERE = {
+    "DBC_PATH": "dbc.codec",
+    "Codec": "dbc.codec",
+    "Decoded": "dbc.codec",
+    "MessageSpec": "dbc.codec",
+    "Receiver": "dbc.codec",
+    "default_codec": "dbc.codec",
+    "E2EStatus": "dbc.e2e",
+    "SequenceCheck": "dbc.e2e",
+    "crc8_j1850": "dbc.e2e",
+    "e2e_crc": "dbc.e2e",
+    "BenchError": "dbc.errors",
+    "BenchTimeoutError": "dbc.errors",
+    "BusSetupError": "dbc.errors",
+    "CodecError": "dbc.errors",
+    "ConfigError": "dbc.errors",
+    "EncodeError": "dbc.errors",
+    "UnknownMessageError": "dbc.errors",
+}
 
 __all__ = [
     "DBC_PATH",
@@ -36,3 +63,12 @@ __all__ = [
     "default_codec",
     "e2e_crc",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module 'dbc' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value

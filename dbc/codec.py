@@ -29,7 +29,7 @@ from dbc.e2e import E2EStatus, SequenceCheck, counter_of, e2e_crc, protect
 from dbc.errors import CodecError, EncodeError, UnknownMessageError
 from dbc.fastpack import FastPacker
 
-# the package's directory rather than this module's file: a compiled build of this module lives elsewhere (dbc.native)
+# the package's directory, not this module's file: a compiled build of this module lives elsewhere (harness.native)
 DBC_PATH = Path(str(resources.files("dbc").joinpath("wastegate.dbc")))
 
 

@@ -5,21 +5,28 @@ loop with :class:`harness.runtime.clock.SimEventLoop`, so ``await asyncio.sleep(
 or ``bench.run_for(1)`` costs CPU, not wall time, and is deterministic.
 Tests marked ``realtime`` get the real-time loop of the bench instead
 (:func:`harness.runtime.rtclock.new_realtime_loop`: wall clock, microsecond timers).
+
+The compiled hot-path modules are enabled first of all, before any test
+module imports the bench (pure Python when unbuilt, stale or ``WGBENCH_PURE=1``).
 """
 
 from __future__ import annotations
 
-import os
-from collections.abc import Iterator, Mapping
-from typing import Any
+from harness import native
 
-import pytest
+native.activate()
 
-from dbc.errors import BusSetupError
-from harness.buses import factory as buses
-from harness.buses.simbus import SimBus
-from harness.runtime.clock import SimEventLoop
-from harness.runtime.rtclock import new_realtime_loop
+import os  # noqa: E402
+from collections.abc import Iterator, Mapping  # noqa: E402
+from typing import Any  # noqa: E402
+
+import pytest  # noqa: E402
+
+from dbc.errors import BusSetupError  # noqa: E402
+from harness.buses import factory as buses  # noqa: E402
+from harness.buses.simbus import SimBus  # noqa: E402
+from harness.runtime.clock import SimEventLoop  # noqa: E402
+from harness.runtime.rtclock import new_realtime_loop  # noqa: E402
 
 
 def pytest_asyncio_loop_factories(config: pytest.Config, item: pytest.Item) -> Mapping[str, Any]:

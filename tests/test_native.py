@@ -10,22 +10,25 @@ says why; ``make test`` builds it first.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
 import os
 import subprocess
 import sys
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
-from dbc import native
+from harness import native
 
 SCENARIOS = ("fig14", "fig16", "fig11", "fig13", "pulsation-ramp", "fig17-da", "fig18-l0.8")
 
 CHILD = """
 import json, sys
 from pathlib import Path
-from dbc import native
+from harness import native
+native.activate()
 from harness.experiments.faultmatrix import CASES, run_case
 from harness.experiments.scenarios import run_scenario
 out = Path(sys.argv[1])
@@ -86,7 +89,8 @@ def test_compiled_and_pure_record_identical_logs(tmp_path: Path) -> None:
         pytest.skip(f"compiled modules {why}")
     compiled = _run_child(tmp_path / "compiled", pure=False)
     pure = _run_child(tmp_path / "pure", pure=True)
-    assert compiled == list(native.MODULES)  # every listed module really ran compiled ...
+    assert compiled == list(native.built_modules())  # every built module really ran compiled ...
+    assert set(compiled) == set(_build_tool().MODULES)  # ... and the build is of the build tool's list
     assert pure == []  # ... and none did under WGBENCH_PURE
     names = sorted(p.name for p in (tmp_path / "pure").iterdir())
     assert names == sorted(p.name for p in (tmp_path / "compiled").iterdir())
@@ -96,6 +100,14 @@ def test_compiled_and_pure_record_identical_logs(tmp_path: Path) -> None:
         b = (tmp_path / "compiled" / name).read_bytes()
         assert len(a) > 10_000, name
         assert a == b, f"{name}: compiled and pure logs differ"
+
+
+def _build_tool() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("_build_native", native.ROOT / "tools" / "build_native.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def _fake_build(tmp_path: Path) -> tuple[Path, Path, tuple[str, ...]]:
@@ -109,6 +121,7 @@ def _fake_build(tmp_path: Path) -> tuple[Path, Path, tuple[str, ...]]:
     ext.write_bytes(b"")
     manifest = {
         "ext_suffix": native.ext_suffix(),
+        "group": "g",
         "modules": {"pkg.mod": hashlib.sha256(b"X = 1\n").hexdigest()},
     }
     (out / native.MANIFEST).write_text(json.dumps(manifest))
@@ -156,3 +169,32 @@ def test_status_names_what_this_process_runs() -> None:
         assert line.startswith("compiled (mypyc): ") and "emulator.electric" in line
     else:
         assert line.startswith("pure Python (")
+
+
+def test_the_manifest_lists_the_modules_to_check(tmp_path: Path) -> None:
+    root, out, _ = _fake_build(tmp_path)
+    assert native.built_modules(out) == ("pkg.mod",)
+    assert native.check(out, root) == (True, "compiled with mypyc")
+    (root / "pkg" / "mod.py").write_text("X = 2\n")
+    assert native.check(out, root)[0] is False
+
+
+def _fresh(code: str) -> str:
+    env = {k: v for k, v in os.environ.items() if k != native.PURE_ENV}
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=False)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc.stdout.strip()
+
+
+def test_importing_the_bench_does_not_activate_the_build() -> None:
+    out = _fresh("import harness.sim, ecu.app; from harness import native; print(native.compiled_modules())")
+    assert out == "[]"
+
+
+def test_activate_refuses_after_a_pure_import_and_says_why() -> None:
+    if not native.check()[0]:
+        pytest.skip("compiled modules not usable")
+    code = "import dbc.codec; from harness import native; print(native.activate()); print(native.status())"
+    ok, line = _fresh(code).splitlines()
+    assert ok == "False"
+    assert line == "pure Python (dbc.e2e was imported before the compiled modules were enabled)"  # codec imports e2e

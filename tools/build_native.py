@@ -1,10 +1,15 @@
-"""Compile the hot-path modules listed in ``dbc/native.py`` with mypyc into ``build/native/``.
+"""Compile the hot-path modules (:data:`MODULES`) with mypyc into ``build/native/``.
 
 Run by ``make setup``; cheap when nothing changed (the manifest's source
 hashes still match).  A failed build is not an error: it leaves no
 extension behind, writes ``build/native/build-error.txt`` and the bench runs
 in pure Python (``wgbench perf`` says so).  ``--strict`` makes a failure
 exit non-zero instead.
+
+The manifest written last (``build/native/manifest.json``) lists the
+compiled modules with the SHA-256 of each source; the loader,
+``harness/native.py``, takes the module list from it and serves the
+extensions only while every hash still matches.
 """
 
 from __future__ import annotations
@@ -23,10 +28,36 @@ from types import ModuleType
 
 ROOT = Path(__file__).resolve().parent.parent
 
+# pure, clock-free modules of the 1 kHz / 10 kHz paths; one mypyc group
+MODULES: tuple[str, ...] = (
+    "dbc.e2e",
+    "dbc.codec",
+    "emulator.valve",
+    "emulator.electric",
+    "emulator.vacuum",
+    "emulator.sensor",
+    "emulator.engine",
+    "ecu.observer",
+    "ecu.softlanding",
+    "ecu.electric",
+    "ecu.pulsation",
+    "ecu.autofind",
+    "ecu.lambda_pi",
+    "ecu.direction_aware",
+    "ecu.diagnostics",
+    "ecu.monitors",
+    "ecu.app",
+    "harness.runtime.stats",
+    "harness.buses.frames",
+    "harness.runtime.rx",
+    "harness.buses.udpwire",
+)
+GROUP = "wgbench_native"  # mypyc's shared library: wgbench_native__mypyc
+
 
 def _load_native() -> ModuleType:
-    # dbc/native.py on its own: importing the dbc package would enable the very build we replace
-    spec = importlib.util.spec_from_file_location("_wgbench_native", ROOT / "dbc" / "native.py")
+    # the loader on its own, by path: it imports nothing of the bench, and neither does this script
+    spec = importlib.util.spec_from_file_location("_wgbench_native", ROOT / "harness" / "native.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -34,15 +65,15 @@ def _load_native() -> ModuleType:
 
 
 def build(native: ModuleType, out: Path, jobs: int) -> None:
-    """mypyc-compile ``native.MODULES`` into ``out`` and write the manifest last."""
+    """mypyc-compile :data:`MODULES` into ``out`` and write the manifest last."""
     from mypyc.build import mypycify  # mypy is a dev dependency
     from setuptools import Distribution
 
-    sources = [str(native.source_path(m).relative_to(ROOT)) for m in native.MODULES]
-    hashes = {m: native.source_hash(native.source_path(m)) for m in native.MODULES}
+    sources = [str(native.source_path(m).relative_to(ROOT)) for m in MODULES]
+    hashes = {m: native.source_hash(native.source_path(m)) for m in MODULES}
     with tempfile.TemporaryDirectory(prefix="wgbench-mypyc-") as tmp:
         os.chdir(ROOT)  # mypyc names the modules from their paths
-        extensions = mypycify(sources, opt_level="3", group_name=native.GROUP, target_dir=str(Path(tmp) / "c"))
+        extensions = mypycify(sources, opt_level="3", group_name=GROUP, target_dir=str(Path(tmp) / "c"))
         for ext in extensions:
             # no fused multiply-add: the compiled float arithmetic must round exactly as CPython's
             ext.extra_compile_args = [*ext.extra_compile_args, "-ffp-contract=off"]
@@ -55,6 +86,7 @@ def build(native: ModuleType, out: Path, jobs: int) -> None:
     manifest = {
         "ext_suffix": native.ext_suffix(),
         "python": sys.version,
+        "group": GROUP,
         "modules": hashes,
         "built": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
@@ -69,11 +101,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     native = _load_native()
     out: Path = native.NATIVE_DIR
-    usable, why = native.check(out)
+    usable, why = native.check(out, modules=MODULES)
     if usable and not args.force:
         print(f"compiled modules up to date in {out.relative_to(ROOT)}")
         return 0
-    print(f"compiling {len(native.MODULES)} modules with mypyc ({why if not usable else 'forced'}) ...", flush=True)
+    print(f"compiling {len(MODULES)} modules with mypyc ({why if not usable else 'forced'}) ...", flush=True)
     shutil.rmtree(out, ignore_errors=True)  # nothing stale may survive a failed build
     out.mkdir(parents=True)
     start = time.perf_counter()
@@ -86,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mypyc build failed ({type(err).__name__}: {err}); the bench runs in pure Python", file=sys.stderr)
         print(f"details: {(out / 'build-error.txt').relative_to(ROOT)}", file=sys.stderr)
         return 1 if args.strict else 0
-    usable, why = native.check(out)
+    usable, why = native.check(out, modules=MODULES)
     if not usable:  # a source changed during the build
         print(f"built, but not usable: {why}", file=sys.stderr)
         return 1 if args.strict else 0

@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from dbc.errors import BenchError
+from harness import native
 from harness.runtime.rtclock import DEFAULT_HOLD_S, DEFAULT_SLICE_S
 
 Handler = Callable[[argparse.Namespace], int]
@@ -250,6 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``wgbench`` console script."""
+    native.activate()
     args = build_parser().parse_args(argv)
     try:
         return int(args.handler(args))

@@ -5,8 +5,8 @@ from __future__ import annotations
 import statistics
 import time
 
-from dbc import native
 from dbc.codec import default_codec
+from harness import native
 from harness.sim import SimBench, run_in_sim_time
 
 

@@ -1,18 +1,30 @@
 """Compiled (mypyc) builds of the pure hot-path modules, used only while they match their source.
 
-``tools/build_native.py`` (run by ``make setup``) compiles :data:`MODULES`
-with mypyc into ``build/native/`` and records there the SHA-256 of each
-module's source and the interpreter's extension suffix.  :func:`activate`
-(called first thing by ``dbc/__init__.py``, so before any of these modules
-is imported) installs an import finder that serves those extension modules
-instead of the ``.py`` files -- all of them or none: if any source differs
-from what was compiled, or the interpreter does not match, or
+``tools/build_native.py`` (run by ``make setup``) holds the list of hot-path
+modules, compiles them with mypyc into ``build/native/`` and writes there a
+manifest: the compiled modules with the SHA-256 of each one's source, the
+mypyc group and the interpreter's extension suffix.  :func:`activate` reads
+that manifest and installs an import finder that serves those extension
+modules instead of the ``.py`` files -- all of them or none: if any source
+differs from what was compiled, or the interpreter does not match, or
 ``WGBENCH_PURE=1`` is set, every module stays pure Python and
 :func:`status` says why.  The Python source is the reference; the tests run
 the same scenarios both ways and require identical logs.
 
+Activation is explicit, never an import side effect.  The bench's entry
+points call it first (``harness.cli.main``, ``tests/conftest.py``), and so
+must a library user who wants the compiled path::
+
+    from harness import native
+    native.activate()          # before importing anything else of the bench
+    from harness.sim import SimBench
+
+Without the call everything runs pure Python, with the same results.  A
+hot-path module imported (pure) before :func:`activate` makes it refuse,
+since the two must not be mixed; :func:`status` then names that module.
+
 This module imports nothing of the bench, so the build script can load it
-on its own.
+on its own and it can run before any bench module is imported.
 """
 
 from __future__ import annotations
@@ -29,31 +41,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from types import ModuleType
 
-# pure, clock-free modules of the 1 kHz / 10 kHz paths; one mypyc group
-MODULES: tuple[str, ...] = (
-    "dbc.e2e",
-    "dbc.codec",
-    "emulator.valve",
-    "emulator.electric",
-    "emulator.vacuum",
-    "emulator.sensor",
-    "emulator.engine",
-    "ecu.observer",
-    "ecu.softlanding",
-    "ecu.electric",
-    "ecu.pulsation",
-    "ecu.autofind",
-    "ecu.lambda_pi",
-    "ecu.direction_aware",
-    "ecu.diagnostics",
-    "ecu.monitors",
-    "ecu.app",
-    "harness.runtime.stats",
-    "harness.buses.frames",
-    "harness.runtime.rx",
-    "harness.buses.udpwire",
-)
-GROUP = "wgbench_native"  # mypyc's shared library: wgbench_native__mypyc
 ROOT = Path(__file__).resolve().parent.parent
 NATIVE_DIR = ROOT / "build" / "native"
 MANIFEST = "manifest.json"
@@ -80,8 +67,30 @@ def extension_path(module: str, native_dir: Path) -> Path:
     return native_dir.joinpath(*module.split(".")).with_name(module.rsplit(".", 1)[-1] + ext_suffix())
 
 
-def check(native_dir: Path = NATIVE_DIR, root: Path = ROOT, modules: Sequence[str] = MODULES) -> tuple[bool, str]:
-    """Whether the build in ``native_dir`` may be used; (usable, why not / what it is)."""
+def read_manifest(native_dir: Path = NATIVE_DIR) -> tuple[dict[str, str], str, str]:
+    """The build's (module -> source hash, mypyc group, extension suffix); raises OSError/ValueError."""
+    manifest = json.loads((native_dir / MANIFEST).read_text())
+    try:
+        built = {str(k): str(v) for k, v in dict(manifest["modules"]).items()}
+        return built, str(manifest["group"]), str(manifest["ext_suffix"])
+    except (KeyError, TypeError, AttributeError) as err:
+        raise ValueError(f"no {err}") from err
+
+
+def built_modules(native_dir: Path = NATIVE_DIR) -> tuple[str, ...]:
+    """The modules the manifest in ``native_dir`` lists (empty when there is none)."""
+    try:
+        return tuple(read_manifest(native_dir)[0])
+    except (OSError, ValueError):
+        return ()
+
+
+def check(native_dir: Path = NATIVE_DIR, root: Path = ROOT, modules: Sequence[str] | None = None) -> tuple[bool, str]:
+    """Whether the build in ``native_dir`` may be used; (usable, why not / what it is).
+
+    ``modules`` (the build script's list) must then be exactly what was
+    built; by default the manifest's own list is checked.
+    """
     manifest_path = native_dir / MANIFEST
     if not manifest_path.is_file():
         reason = "not built"
@@ -91,16 +100,14 @@ def check(native_dir: Path = NATIVE_DIR, root: Path = ROOT, modules: Sequence[st
             reason = f"the build failed ({lines[-1] if lines else 'no message'})"
         return False, f"{reason}; `make setup` builds them"
     try:
-        manifest = json.loads(manifest_path.read_text())
-        built: dict[str, str] = dict(manifest["modules"])
-        suffix = str(manifest["ext_suffix"])
-    except (OSError, ValueError, KeyError, TypeError) as err:
+        built, _group, suffix = read_manifest(native_dir)
+    except (OSError, ValueError) as err:
         return False, f"unreadable {manifest_path.name} ({err}); `make setup` rebuilds them"
     if suffix != ext_suffix():
         return False, f"built for another interpreter ({suffix}); `make setup` rebuilds them"
-    if set(built) != set(modules):
+    if modules is not None and set(built) != set(modules):
         return False, "built for another module list; `make setup` rebuilds them"
-    for module in modules:
+    for module in built:
         src = source_path(module, root)
         if not src.is_file() or source_hash(src) != built[module]:
             return False, f"stale: {src.relative_to(root)} changed since the build; `make setup` rebuilds them"
@@ -128,43 +135,50 @@ _state: dict[str, object] = {}
 
 
 def activate(native_dir: Path = NATIVE_DIR) -> bool:
-    """Use the compiled modules if they match their source; idempotent.  True when in use."""
+    """Use the compiled modules if they match their source; idempotent.  True when in use.
+
+    Call it before importing any other module of the bench.
+    """
     if "active" in _state:
         return bool(_state["active"])
+    modules = built_modules(native_dir)
     if os.environ.get(PURE_ENV, "") not in ("", "0"):
         ok, why = False, f"{PURE_ENV} is set"
     else:
         ok, why = check(native_dir)
-    already = [m for m in MODULES if m in sys.modules]
+    already = [m for m in modules if m in sys.modules]
     if ok and already:  # imported as pure Python before this call: mixing the two is not allowed
         ok, why = False, f"{already[0]} was imported before the compiled modules were enabled"
     if ok:
-        paths = {m: extension_path(m, native_dir) for m in MODULES}
-        paths[f"{GROUP}__mypyc"] = native_dir / f"{GROUP}__mypyc{ext_suffix()}"
+        group = read_manifest(native_dir)[1]
+        paths = {m: extension_path(m, native_dir) for m in modules}
+        paths[f"{group}__mypyc"] = native_dir / f"{group}__mypyc{ext_suffix()}"
         finder = _NativeFinder(paths)
         sys.meta_path.insert(0, finder)
         try:  # the shared library holds all the compiled code: it must load, or none of it is used
-            importlib.import_module(f"{GROUP}__mypyc")
+            importlib.import_module(f"{group}__mypyc")
         except ImportError as err:
             sys.meta_path.remove(finder)
             ok, why = False, f"the build does not load ({err}); `make setup` rebuilds them"
     _state["active"], _state["why"] = ok, why
+    _state["modules"] = modules if ok else ()
     return ok
 
 
 def status() -> str:
     """One line: whether the hot-path modules run compiled or pure Python, and why."""
     if "active" not in _state:
-        activate()
+        return "pure Python (harness.native.activate() was not called)"
     if _state["active"]:
-        return f"compiled (mypyc): {', '.join(MODULES)}"
+        modules: tuple[str, ...] = _state["modules"]  # type: ignore[assignment]
+        return f"compiled (mypyc): {', '.join(modules)}"
     return f"pure Python ({_state['why']})"
 
 
 def compiled_modules() -> list[str]:
-    """The modules of :data:`MODULES` that are loaded from an extension module right now."""
+    """The modules of the build that are loaded from an extension module right now."""
     out = []
-    for name in MODULES:
+    for name in built_modules():
         module = sys.modules.get(name)
         file = getattr(module, "__file__", None) or ""
         if file.endswith(ext_suffix()):
