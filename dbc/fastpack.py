@@ -1,31 +1,33 @@
-"""Compiled bit packing for the hot path, checked against cantools.
+"""Table-driven bit packing for the hot path, checked against cantools.
 
 cantools is the reference codec of the bench; for the 1 kHz messages its
 generic path costs ~10 us an encode.  For messages whose signals are all
 little-endian integers (every message of ``wastegate.dbc``), the frame is one
-little-endian integer and each signal a masked shift of it.  This module
-writes, once per message, a straight-line Python function for each
-direction (range checks folded in) and compiles it; encode drops from ~10 us
-to ~2 us.  A decode range check that no raw value of the field can fail (a
-1-bit flag, a full-range scaled field) is left out.  The tests encode and decode every message with both paths and
-require identical bytes, values and rejections.
+little-endian integer and each signal a masked shift of it.  Each message
+gets, once, a tuple of per-signal specs (:class:`Field`: name, start bit,
+length, signedness, scale, offset, limits, and whether the decoder's range
+check can fail at all) built from the cantools ``Message``; :meth:`FastPacker.encode`
+and :meth:`FastPacker.decode` loop over it.  The module is plain typed
+Python, compiled with the other hot-path modules by ``tools/build_native.py``.
+A decode range check that no raw value of the field can fail (a 1-bit flag,
+a full-range scaled field) is left out.  The tests encode and decode every
+message with both paths and require identical bytes, values and rejections.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
-from typing import Any
+from collections.abc import Mapping
+from typing import Any, Final, final
 
 from cantools.database.can import Message
 
 from dbc.errors import EncodeError
 
-EncodeFn = Callable[[Mapping[str, float], int], bytearray]
-DecodeFn = Callable[[bytes | bytearray], "dict[str, float] | None"]
+TOLERANCE: Final = 1e-9  # the limits' tolerance, so that the extreme raw step (65535 * 0.0001) passes
 
 
 def supports(message: Message) -> bool:
-    """Whether ``message`` can be compiled by this module."""
+    """Whether ``message`` can be packed by this module."""
     return not message.is_multiplexed() and all(
         s.byte_order == "little_endian" and not s.is_float for s in message.signals
     )
@@ -42,67 +44,130 @@ def _always_in_range(
     """
     raws = (-(1 << (length - 1)), (1 << (length - 1)) - 1) if signed else (0, (1 << length) - 1)
     values = [r if identity else r * scale + offset for r in raws]
-    return all(low - 1e-9 <= v <= high + 1e-9 for v in values)
+    return all(low - TOLERANCE <= v <= high + TOLERANCE for v in values)
 
 
+@final
+class Field:
+    """One signal of a message, as the packer needs it."""
+
+    def __init__(
+        self,
+        name: str,
+        start: int,
+        length: int,
+        signed: bool,
+        scale: Any,  # int or float, as cantools has it
+        offset: Any,
+        identity: bool,
+        low: float,
+        high: float,
+        check: bool,
+    ) -> None:
+        self.name = name
+        self.start = start
+        self.length = length
+        self.signed = signed
+        self.scale: float = float(scale)
+        self.offset: float = float(offset)
+        self.identity = identity  # scale 1, offset 0: the raw integer is the value
+        # an integer scale and offset (as the DBC parser gives them, e.g. 1 and -40) decode to an int, as in Python
+        self.ints = type(scale) is int and type(offset) is int
+        self.int_scale = int(scale) if self.ints else 0
+        self.int_offset = int(offset) if self.ints else 0
+        self.low = low
+        self.high = high
+        self.check = check  # whether a decoded value can fall outside [low, high]
+        self.mask = (1 << length) - 1
+        self.sign_bit = length - 1
+        self.span = 1 << length
+        self.low_tol = low - TOLERANCE
+        self.high_tol = high + TOLERANCE
+
+
+def fields_of(message: Message) -> tuple[Field, ...]:
+    """The per-signal specs of ``message``, in the DBC's signal order."""
+    out = []
+    for s in message.signals:
+        # through Any, not cantools' declared float: an int scale/offset (1, -40) must stay an int, which a
+        # compiled read of a float attribute would convert
+        conversion: Any = s.conversion
+        scale, offset = conversion.scale, conversion.offset
+        identity = scale == 1 and offset == 0
+        low = float(s.minimum) if s.minimum is not None else float("-inf")
+        high = float(s.maximum) if s.maximum is not None else float("inf")
+        check = not _always_in_range(s.length, s.is_signed, scale, offset, identity, low, high)
+        out.append(Field(s.name, s.start, s.length, s.is_signed, scale, offset, identity, low, high, check))
+    return tuple(out)
+
+
+@final
 class FastPacker:
-    """Compiled encoder/decoder of one message.
+    """Encoder/decoder of one message.
 
-    ``fixed`` names the signals the caller supplies raw: the CRC (always 0
-    at encode time, filled in afterwards) and the alive counter.
+    ``crc`` and ``counter`` name the signals the caller supplies raw: the
+    CRC (always 0 at encode time, filled in afterwards) and the alive counter.
     """
 
     def __init__(self, message: Message, crc: str, counter: str) -> None:
         if not supports(message):
             raise ValueError(f"{message.name}: only non-multiplexed little-endian integer signals are supported")
-        self.name = message.name
-        self.length = message.length
-        enc: list[str] = ["def encode(values, counter):"]
-        enc.append("    try:")
-        terms: list[str] = []
-        dec: list[str] = ["def decode(data):", "    w = from_bytes(data, 'little')"]
-        out_items: list[str] = []
-        app: list[str] = []
-        env: dict[str, Any] = {"EncodeError": EncodeError, "from_bytes": int.from_bytes, "round": round}
-        for i, s in enumerate(message.signals):
-            mask = (1 << s.length) - 1
-            scale, offset = s.conversion.scale, s.conversion.offset
-            identity = scale == 1 and offset == 0
-            low = float(s.minimum) if s.minimum is not None else float("-inf")
-            high = float(s.maximum) if s.maximum is not None else float("inf")
-            env[f"lo{i}"], env[f"hi{i}"], env[f"sc{i}"], env[f"of{i}"] = low, high, scale, offset
-            # decode: shift, mask, sign, scale; range check with a half-step tolerance for float rounding
-            dec.append(f"    r{i} = (w >> {s.start}) & {mask}")
-            if s.is_signed:
-                dec.append(f"    if r{i} >> {s.length - 1}: r{i} -= {1 << s.length}")
-            dec.append(f"    v{i} = r{i}" if identity else f"    v{i} = r{i} * sc{i} + of{i}")
-            if not _always_in_range(s.length, s.is_signed, scale, offset, identity, low, high):
-                dec.append(f"    if not lo{i} - 1e-9 <= v{i} <= hi{i} + 1e-9: return None")
-            out_items.append(f"{s.name!r}: v{i}")
-            if s.name == crc:
-                continue  # zero at encode time
-            if s.name == counter:
-                terms.append(f"((counter & {mask}) << {s.start})")
-                continue
-            app.append(s.name)
-            enc.append(f"        v{i} = values[{s.name!r}]")
-            # the limits with a 1e-9 tolerance, so that a value computed from the
-            # extreme raw step (65535 * 0.0001 = 6.5535000000000005) is accepted;
-            # the comparison is also false for NaN
-            enc.append(f"        if not lo{i} - 1e-9 <= v{i} <= hi{i} + 1e-9:")
-            enc.append(f"            raise EncodeError(f'{self.name}.{s.name}: {{v{i}!r}} outside [{low}, {high}]')")
-            raw = f"v{i}" if identity else f"round((v{i} - of{i}) / sc{i})"
-            if identity:
-                enc.append(f"        if type(v{i}) is not int: v{i} = round(v{i})")
-            terms.append(f"(({raw} & {mask}) << {s.start})")
-        enc.append("    except KeyError as err:")
-        enc.append(f"        raise EncodeError(f'{self.name}: missing signal {{err.args[0]!r}}') from None")
-        enc.append(f"    if len(values) != {len(app)}:")
-        enc.append(f"        raise EncodeError(f'{self.name}: unknown signals {{sorted(set(values) - APP)}}')")
-        enc.append(f"    return bytearray(({' | '.join(terms) or '0'}).to_bytes({self.length}, 'little'))")
-        dec.append("    return {" + ", ".join(out_items) + "}")
-        env["APP"] = frozenset(app)
-        exec(compile("\n".join(enc), f"<encode {self.name}>", "exec"), env)
-        exec(compile("\n".join(dec), f"<decode {self.name}>", "exec"), env)
-        self.encode: EncodeFn = env["encode"]
-        self.decode: DecodeFn = env["decode"]
+        self.name: str = message.name
+        self.length: int = message.length
+        self.fields: tuple[Field, ...] = fields_of(message)
+        self.app: tuple[Field, ...] = tuple(f for f in self.fields if f.name not in (crc, counter))
+        self.app_names: frozenset[str] = frozenset(f.name for f in self.app)
+        self.counter_start = 0
+        self.counter_mask = 0  # no counter signal: nothing of the counter goes in
+        for f in self.fields:
+            if f.name == counter and f.name != crc:
+                self.counter_start, self.counter_mask = f.start, f.mask
+
+    def encode(self, values: Mapping[str, Any], counter: int) -> bytearray:
+        """The payload of ``values`` (every application signal) with ``counter``; CRC zero.
+
+        Raises :class:`~dbc.errors.EncodeError` for the first signal, in DBC
+        order, that is missing or outside its limits (also NaN), then for
+        unknown signals.
+        """
+        word = 0
+        for f in self.app:
+            try:
+                v = values[f.name]
+            except KeyError as err:
+                raise EncodeError(f"{self.name}: missing signal {err.args[0]!r}") from None
+            if type(v) is float:  # the common case, in native floats when compiled
+                x: float = v
+                if not f.low_tol <= x <= f.high_tol:
+                    raise EncodeError(f"{self.name}.{f.name}: {v!r} outside [{f.low}, {f.high}]")
+                raw = round(x) if f.identity else round((x - f.offset) / f.scale)
+            else:
+                if not f.low_tol <= v <= f.high_tol:
+                    raise EncodeError(f"{self.name}.{f.name}: {v!r} outside [{f.low}, {f.high}]")
+                raw = (v if type(v) is int else round(v)) if f.identity else round((v - f.offset) / f.scale)
+            word |= (raw & f.mask) << f.start
+        if len(values) != len(self.app):
+            raise EncodeError(f"{self.name}: unknown signals {sorted(set(values) - self.app_names)}")
+        word |= (counter & self.counter_mask) << self.counter_start
+        return bytearray(word.to_bytes(self.length, "little"))
+
+    def decode(self, data: bytes | bytearray) -> dict[str, float] | None:
+        """Every signal's value (the CRC and counter included); None if one is outside its limits."""
+        word = int.from_bytes(data, "little")
+        out: dict[str, Any] = {}
+        for f in self.fields:
+            r = (word >> f.start) & f.mask
+            if f.signed and r >> f.sign_bit:
+                r -= f.span
+            if f.identity or f.ints:
+                if not f.identity:
+                    r = r * f.int_scale + f.int_offset
+                if f.check and not f.low_tol <= r <= f.high_tol:
+                    return None
+                out[f.name] = r
+            else:
+                v = r * f.scale + f.offset
+                if f.check and not f.low_tol <= v <= f.high_tol:
+                    return None
+                out[f.name] = v
+        return out

@@ -274,3 +274,15 @@ def test_every_double_bit_flip_is_detected(fid: int, data: bytes) -> None:
             if CODEC.decode(fid, corrupted).status is not E2EStatus.WRONG_CRC:
                 missed.append((a, b))
     assert missed == []
+
+
+def test_fast_decode_gives_the_value_types_of_cantools() -> None:
+    """An integer scale and offset (Feedback_Temperature: 1, -40) decode to an int, as in cantools; also compiled."""
+    for spec in CODEC.specs.values():
+        raw = bytes((i * 37 + 11) & 0xFF for i in range(spec.length))
+        assert spec.packer is not None
+        fast = spec.packer.decode(raw)
+        if fast is None:  # a field out of range: judged as cantools by the tests above
+            continue
+        plain = spec.message.decode(raw, decode_choices=False)
+        assert {k: type(v) for k, v in fast.items()} == {k: type(v) for k, v in plain.items()}, spec.name  # type: ignore[union-attr]
