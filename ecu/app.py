@@ -27,11 +27,11 @@ Demand_Request CLEAR_DTC clears them.
 
 from __future__ import annotations
 
-import enum
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from dbc import values
 from dbc.errors import ConfigError
 from ecu.autofind import AutoFind, AutoFindParams, LearnState
 from ecu.diagnostics import DiagnosticLimits, E2EState, E2EStateMachine
@@ -39,33 +39,10 @@ from ecu.monitors import Monitors, Reaction
 from ecu.pulsation import PulsationFilter, PulsationParams
 from ecu.registry import DEFAULT_CONTROLLER, make_controller
 
-
-class Mode(enum.IntEnum):
-    """ECU operating modes, as in the DBC value table of Status_Mode."""
-
-    INIT = 0
-    STANDBY = 1
-    AUTOFIND = 2
-    POSITION_CONTROL = 3
-    SAFE_STATE = 4
-    OPEN_LOOP = 5
-
-
-class Request(enum.IntEnum):
-    """Demand_Request values of WG_Demand."""
-
-    NONE = 0
-    AUTOFIND = 1
-    CLEAR_DTC = 2
-    RESET_STATS = 3
-
-
-class DemandMode(enum.IntEnum):
-    """Demand_Mode values of WG_Demand."""
-
-    STANDBY = 0
-    POSITION = 1
-    OPEN_LOOP = 2
+# the DBC's value tables (dbc/values.py, generated from it) under the names the controller uses
+Mode = values.StatusMode  # ECU_Status.Status_Mode
+Request = values.DemandRequest  # WG_Demand.Demand_Request
+DemandMode = values.DemandMode  # WG_Demand.Demand_Mode
 
 
 @dataclass(frozen=True)

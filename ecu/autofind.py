@@ -50,23 +50,14 @@ reason; the caller keeps its previous calibration.
 
 from __future__ import annotations
 
-import enum
 import itertools
 from collections import deque
 from dataclasses import dataclass
 
+from dbc import values
 from dbc.errors import ConfigError
 
-
-class LearnState(enum.IntEnum):
-    """End-stop learning state, as the DBC value table of ECU_Learn.Learn_State."""
-
-    NOT_RUN = 0
-    SWEEP_CLOSE = 1
-    SWEEP_OPEN = 2
-    DONE = 3
-    FAILED = 4
-    CALIBRATED = 5  # end-of-line calibration, not learned
+LearnState = values.LearnState  # ECU_Learn.Learn_State, from the DBC (dbc/values.py)
 
 
 @dataclass(frozen=True)

@@ -29,9 +29,9 @@ clear testFailed.
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass
 
+from dbc import values
 from dbc.errors import ConfigError
 
 TEST_FAILED = 0x01
@@ -45,19 +45,7 @@ WARNING_INDICATOR = 0x80
 STATUS_AFTER_CLEAR = NOT_COMPLETED_SINCE_CLEAR | NOT_COMPLETED_THIS_CYCLE
 
 
-class DtcId(enum.IntEnum):
-    """DTC index as in the DBC value table of ECU_Dtc.Dtc_Index."""
-
-    SENSOR_RANGE_LOW = 0
-    SENSOR_RANGE_HIGH = 1
-    POSITION_PLAUSIBILITY = 2
-    FEEDBACK_TIMEOUT = 3
-    FEEDBACK_E2E = 4
-    ENGINE_SPEED_LOST = 5
-    ENDSTOP_LEARN_FAILED = 6
-    ACTUATOR_FAULT = 7
-    ACTUATOR_OVERTEMP = 8
-    VACUUM_LOW = 9
+DtcId = values.DtcIndex  # ECU_Dtc.Dtc_Index, from the DBC (dbc/values.py)
 
 
 # SAE J2012 style 3-byte codes (2 bytes DTC + failure type byte), wastegate range P0243..P0248 / P2563
@@ -160,13 +148,7 @@ class DiagnosticLimits:
     e2e_window: int = 10
 
 
-class E2EState(enum.IntEnum):
-    """AUTOSAR E2E state machine states, as in ECU_Status.Status_FeedbackE2E."""
-
-    NODATA = 0
-    INIT = 1
-    VALID = 2
-    INVALID = 3
+E2EState = values.StatusFeedbackE2E  # ECU_Status.Status_FeedbackE2E, from the DBC (dbc/values.py)
 
 
 class E2EStateMachine:

@@ -25,58 +25,19 @@ Pure: time is an argument; randomness comes from the seeded generator given.
 
 from __future__ import annotations
 
-import enum
 import math
 import random
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+from dbc import values
 from dbc.e2e import e2e_crc
 
-
-class FaultId(enum.IntEnum):
-    """Fault ids as in the DBC value table of HIL_FaultInject.Fault_Id."""
-
-    NONE = 0
-    SENSOR_OPEN = 1
-    SENSOR_SHORT_GND = 2
-    SENSOR_SHORT_SUPPLY = 3
-    SENSOR_STUCK = 4
-    SENSOR_OFFSET = 5
-    SENSOR_DRIFT = 6
-    SENSOR_NOISE = 7
-    VALVE_JAMMED = 16
-    MOTOR_OPEN = 17
-    FRICTION_HIGH = 18
-    OVER_TEMPERATURE = 19
-    VACUUM_LEAK = 20
-    EPC_STUCK = 21
-    FEEDBACK_DROP = 32
-    FEEDBACK_DELAY = 33
-    FEEDBACK_REPEAT = 34
-    COUNTER_FROZEN = 35
-    CRC_CORRUPT = 36
-    WRONG_LENGTH = 37
-    ENGINE_SPEED_LOST = 38
-    BABBLING_NODE = 39
-
-
-class FaultMode(enum.IntEnum):
-    """Fault_Mode: how a value is disturbed."""
-
-    VALUE = 0
-    FREEZE = 1
-    RANDOM = 2
-    OFFSET = 3
-
-
-class FaultAction(enum.IntEnum):
-    """Fault_Action."""
-
-    CLEAR = 0
-    INJECT = 1
-    CLEAR_ALL = 2
+# the value tables of HIL_FaultInject in the DBC (dbc/values.py, generated from it)
+FaultId = values.FaultId  # Fault_Id
+FaultMode = values.FaultMode  # Fault_Mode: how a value is disturbed
+FaultAction = values.FaultAction  # Fault_Action
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import can
 
+from dbc import values
 from dbc.codec import Codec
 from ecu.app import EcuApp, EcuConfig
 from ecu.diagnostics import Dtc
@@ -18,7 +19,7 @@ from harness.runtime.drive import BusPort, Node, publish_loop_stats
 
 RX = ("WG_Feedback", "WG_Demand", "ENG_Status")
 TX = ("WG_Command", "ECU_Status", "ECU_Learn", "ECU_Dtc", "ECU_RxStats", "ECU_LoopStats")
-RXSTATS_INDEX = {"WG_Feedback": 0, "ENG_Status": 1, "WG_Demand": 2}
+RXSTATS_INDEX = {m.name: int(m) for m in values.RxStatsMessage if m is not values.RxStatsMessage.UNKNOWN_ID}
 
 
 class EcuNode(Node):
@@ -133,7 +134,7 @@ class EcuNode(Node):
         stats = port.stats
         if name == "UNKNOWN_ID":
             row = {
-                "RxStats_Message": 255,
+                "RxStats_Message": int(values.RxStatsMessage.UNKNOWN_ID),
                 "RxStats_Lost": 0,
                 "RxStats_CrcErrors": 0,
                 "RxStats_Repeated": 0,

@@ -13,6 +13,7 @@ import can
 
 from dbc.codec import Codec
 from dbc.errors import ConfigError
+from dbc.values import DemandMode, DemandRequest, FaultAction, FaultId, FaultMode
 from harness.analysis.recording import Recorder
 from harness.runtime.clock import Clock
 from harness.runtime.drive import BusPort, Node
@@ -41,10 +42,10 @@ class HilNode(Node):
     def __init__(self, clock: Clock, bus_port: BusPort, recorder: Recorder | None = None, phase_s: float = 0.0) -> None:
         super().__init__(clock, bus_port, phase_s)
         self.recorder = recorder
-        self.demand_mode = 0
+        self.demand_mode: int = DemandMode.STANDBY
         self.demand_pct = 0.0
         self.demand_duty_pct = 50.0
-        self.request = 0
+        self.request: int = DemandRequest.NONE
         self._engine: tuple[float, float, float] | None = None
         self._faults: list[dict[str, float]] = []
         self._engine_dirty = False
@@ -60,16 +61,16 @@ class HilNode(Node):
     def set_demand(self, position_pct: float) -> None:
         """Closed-loop position demand."""
         _check(position_pct, 0.0, 100.0, "demand position %")
-        self.demand_mode, self.demand_pct = 1, position_pct
+        self.demand_mode, self.demand_pct = DemandMode.POSITION, position_pct
 
     def set_open_loop(self, duty_pct: float) -> None:
         """Open-loop duty demand (identification)."""
         _check(duty_pct, 0.0, 100.0, "open-loop duty %")
-        self.demand_mode, self.demand_duty_pct = 2, duty_pct
+        self.demand_mode, self.demand_duty_pct = DemandMode.OPEN_LOOP, duty_pct
 
     def set_standby(self) -> None:
         """No control: the ECU de-energises the actuator."""
-        self.demand_mode = 0
+        self.demand_mode = DemandMode.STANDBY
 
     def set_engine(self, speed_rpm: float, throttle_pct: float, ramp_rpm_s: float = 0.0) -> None:
         """New engine operating point (sent with the next tick)."""
@@ -80,7 +81,13 @@ class HilNode(Node):
         self._engine_dirty = True
 
     def inject(
-        self, fault_id: int, *, mode: int = 0, param: float = 0.0, duration_s: float = 0.0, action: int = 1
+        self,
+        fault_id: int,
+        *,
+        mode: int = FaultMode.VALUE,
+        param: float = 0.0,
+        duration_s: float = 0.0,
+        action: int = FaultAction.INJECT,
     ) -> None:
         """Queue a HIL_FaultInject request (sent with the next tick); duration 0 = until cleared."""
         _check(param, -327.68, 327.67, "fault parameter")
@@ -97,7 +104,7 @@ class HilNode(Node):
 
     def clear_faults(self) -> None:
         """Queue a CLEAR_ALL request."""
-        self.inject(0, action=2)
+        self.inject(FaultId.NONE, action=FaultAction.CLEAR_ALL)
 
     def send_request(self, request: int) -> None:
         """Send Demand_Request once (1 AUTOFIND, 2 CLEAR_DTC, 3 RESET_STATS) in the next WG_Demand."""
@@ -118,7 +125,7 @@ class HilNode(Node):
             },
             now,
         )
-        self.request = 0
+        self.request = DemandRequest.NONE
         for values in self._faults:
             port.send("HIL_FaultInject", values, now)
         self._faults.clear()

@@ -17,6 +17,7 @@ from typing import TextIO
 import can
 from cantools.database.can import Signal
 
+from dbc import values
 from dbc.codec import Codec, Receiver, default_codec
 from dbc.e2e import E2EStatus
 from harness.buses.factory import open_bus
@@ -164,7 +165,7 @@ def status(bus_spec: str | None, *, duration_s: float = 0.6, allow_lan_multicast
     """``wgbench status``: the nodes' published loop statistics and the ECU's receive counters."""
     table = SignalTable()
     rows: dict[str, dict[str, float]] = {}
-    rx_names = {0: "WG_Feedback", 1: "ENG_Status", 2: "WG_Demand", 255: "UNKNOWN_ID"}
+    rx_names = {int(m): m.name for m in values.RxStatsMessage}  # the DBC's value table of RxStats_Message
     rx_id = table.codec.spec("ECU_RxStats").frame_id
 
     def handle(msg: can.Message) -> None:
