@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-## setup: the virtualenv, the package, and the mypyc builds of the hot-path modules (dbc/native.py);
+## setup: the virtualenv, the package, and the mypyc builds of the hot-path modules (tools/build_native.py);
 ## the build is checked against the sources every time, redone when one changed, and the bench runs
 ## in pure Python when it cannot be built
 setup: $(STAMP)

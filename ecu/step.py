@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import ClassVar
 
+from dbc import values
 from dbc.codec import Codec, Decoded
 from dbc.rxstats import RxStats
 from dbc.step import Frame, LoopView, Transmitter, loop_stats_values
@@ -23,7 +24,7 @@ from ecu.diagnostics import Dtc
 
 RX = ("WG_Feedback", "WG_Demand", "ENG_Status")
 TX = ("WG_Command", "ECU_Status", "ECU_Learn", "ECU_Dtc", "ECU_RxStats", "ECU_LoopStats")
-RXSTATS_INDEX = {"WG_Feedback": 0, "ENG_Status": 1, "WG_Demand": 2}
+RXSTATS_INDEX = {m.name: int(m) for m in values.RxStatsMessage if m is not values.RxStatsMessage.UNKNOWN_ID}
 
 # DBC signal -> EcuApp input, per received message (the arguments of on_feedback / on_demand / on_engine)
 INPUTS: dict[str, tuple[str, ...]] = {
@@ -156,7 +157,7 @@ class EcuStep:
         self._rx_row += 1
         if name == "UNKNOWN_ID":
             row = {
-                "RxStats_Message": 255,
+                "RxStats_Message": int(values.RxStatsMessage.UNKNOWN_ID),
                 "RxStats_Lost": 0,
                 "RxStats_CrcErrors": 0,
                 "RxStats_Repeated": 0,

@@ -17,6 +17,7 @@ import sys
 from collections.abc import Sequence
 
 from dbc.errors import BenchError
+from harness import native
 
 SUBPARSERS = ("scenarios", "perf", "identify", "faults", "fuzz", "nodes", "listen", "busload")
 
@@ -63,6 +64,7 @@ def command_names() -> list[str]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``wgbench`` console script."""
+    native.activate()
     args = build_parser().parse_args(argv)
     try:
         return int(args.handler(args))

@@ -55,7 +55,7 @@ class BusPort:
         Returns the decoded frames whose E2E status is OK; everything else is
         counted in :attr:`stats` and dropped.
         """
-        # the loop is harness.runtime.rx.drain, compiled with the hot-path modules (dbc.native)
+        # the loop is harness.runtime.rx.drain, compiled with the hot-path modules (tools/build_native.py)
         return drain(
             self.bus,
             self.receiver,

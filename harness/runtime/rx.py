@@ -1,6 +1,6 @@
-"""A bus port's receive loop (:meth:`harness.runtime.drive.BusPort.poll`), on its own so that it can be compiled.
+"""A bus port's receive loop (:meth:`harness.runtime.port.BusPort.poll`), on its own so that it can be compiled.
 
-Every node runs it once per tick; it is listed in :mod:`dbc.native` with
+Every node runs it once per tick; it is listed in ``tools/build_native.py`` with
 the other hot-path modules.  It reads frames off a python-can bus without
 blocking, decodes the ones its receiver listens to, and counts everything
 else; it never raises for bus data.
