@@ -7,13 +7,13 @@ from pathlib import Path
 from types import ModuleType
 
 import cantools
-from harness.nodes.ecu import RXSTATS_INDEX
 
 from dbc import values
 from dbc.codec import DBC_PATH
 from ecu.app import DemandMode, Mode, Request
 from ecu.autofind import LearnState
 from ecu.diagnostics import DtcId, E2EState
+from ecu.step import RXSTATS_INDEX
 from emulator.faults import FaultAction, FaultId, FaultMode
 
 ROOT = Path(__file__).resolve().parents[1]
