@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test bench bench-realtime lint clean
+.PHONY: setup demo test bench bench-realtime lint clean calibration
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -43,3 +43,8 @@ lint: $(STAMP)
 
 clean:
 	rm -rf $(VENV) build out .pytest_cache .mypy_cache .ruff_cache .hypothesis
+
+## calibration: the ECU's shipped calibration, identified on the nominal unit and designed from it
+calibration: $(STAMP)
+	$(VENV)/bin/wgbench identify --unit params/electric-nominal.toml -o params/reference-model.toml
+	$(VENV)/bin/wgbench design params/reference-model.toml -o params/ecu-electric.toml

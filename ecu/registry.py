@@ -6,9 +6,9 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from dbc.errors import ConfigError
-from ecu.direction_aware import DirectionAwareController
+from ecu.direction_aware import DirectionAwareController, DirectionAwareParams
 from ecu.electric import ElectricController, ElectricControllerParams
-from ecu.lambda_pi import LambdaPIController
+from ecu.lambda_pi import LambdaPIController, LambdaPIParams
 
 
 class PositionController(Protocol):
@@ -40,6 +40,13 @@ CONTROLLERS: dict[str, Callable[[Any], PositionController]] = {
     "lqr": _lqr,
     "lambda-pi": _lambda_pi,
     "direction-aware": _direction_aware,
+}
+
+# each controller's parameter dataclass (what a calibration file's [controller_params] holds)
+CONTROLLER_PARAMS: dict[str, type] = {
+    "lqr": ElectricControllerParams,
+    "lambda-pi": LambdaPIParams,
+    "direction-aware": DirectionAwareParams,
 }
 
 # the controller an actuator gets unless told otherwise

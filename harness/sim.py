@@ -14,7 +14,9 @@ Use it from async code (pytest-asyncio with the simulated-time loop policy)::
         await bench.run_for(1.0)
         t, pos = bench.trace.signal("Truth_Position")
 
-or synchronously with :func:`run_in_sim_time`.
+or synchronously with :func:`run_in_sim_time`.  ``unit`` (a :class:`~emulator.unit.Unit` or a
+unit file) replaces the unit the seed would draw; the seed still seeds the noise.
+``ecu_config`` may be a calibration file.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from emulator.unit import Unit, draw_unit
 from harness.analysis.recording import Recorder
 from harness.analysis.trace import Trace
 from harness.errors import LearnTimeoutError, NodeFailedError
-from harness.nodes import wiring
+from harness.nodes import params, wiring
 from harness.nodes.vehicle import VehicleStep
 from harness.runtime.clock import LoopClock, SimEventLoop
 from harness.runtime.drive import Lockstep, Node
@@ -53,8 +55,9 @@ _channels = itertools.count(1)
 # how the ECU knows the unit's end stops: "eol" the unit's end-of-line sheet
 # (the default: the paper's fig. 14-16 runs start calibrated), "nominal" the
 # drawing's values, "autofind" nothing stored, the ECU learns them at
-# start-up (eq. 14; :meth:`SimBench.until_learned` waits for it)
-CALIBRATIONS = ("eol", "nominal", "autofind")
+# start-up (eq. 14; :meth:`SimBench.until_learned` waits for it), "config" the
+# stop voltages of the ECU configuration (a calibration file's [calibration])
+CALIBRATIONS = ("eol", "nominal", "autofind", "config")
 
 
 class SimBench:
@@ -65,8 +68,9 @@ class SimBench:
         *,
         actuator: str = "electric",
         seed: int | None = 1,
+        unit: Unit | Path | str | None = None,
         calibration: str = "eol",
-        ecu_config: EcuConfig | None = None,
+        ecu_config: EcuConfig | Path | str | None = None,
         engine_rpm: float = 2400.0,
         throttle_pct: float = 25.0,
         start_pct: float | None = None,
@@ -79,13 +83,23 @@ class SimBench:
         if calibration not in CALIBRATIONS:
             raise ConfigError(f"calibration must be one of {', '.join(CALIBRATIONS)}, got {calibration!r}")
         self.codec = codec or default_codec()
-        self.unit: Unit = draw_unit(seed)
+        if isinstance(unit, str | Path):
+            unit = params.load_unit(unit)[0]
+        if isinstance(ecu_config, str | Path):
+            ecu_config = params.load_calibration(ecu_config)
+        self.unit: Unit = unit if unit is not None else draw_unit(seed)
         self.seed = seed
         self.actuator = actuator
-        cal = Calibration(*self.unit.stop_voltages(), source="eol") if calibration == "eol" else Calibration()
+        config = ecu_config or EcuConfig()
+        cal = {
+            "eol": Calibration(*self.unit.stop_voltages(), source="eol"),
+            "nominal": Calibration(),
+            "autofind": Calibration(),
+            "config": config.calibration,
+        }[calibration]
         self.calibration = calibration
         self.ecu_config = replace(
-            ecu_config or EcuConfig(),
+            config,
             calibration=cal,
             actuator=actuator,
             autofind_at_start=calibration == "autofind",

@@ -67,6 +67,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     add_bus_arguments(p)
     _add_actuator(p)
     add_seed_argument(p, None, "unit serial for emulator and ECU calibration; omitted: nominal unit")
+    _add_files(p)
     p.add_argument("--fault-injection", action="store_true", help="the emulator honours HIL_FaultInject")
     p.add_argument("--record", type=Path, help="also record every frame to this file (.log/.asc/.blf/...)")
     p.add_argument("--grace", type=non_negative_float, default=3.0, help="seconds a child gets to stop before SIGKILL")
@@ -82,10 +83,18 @@ def _add_stats_out(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stats-out", type=Path, help="write the exit statistics as JSON to this file")
 
 
+def _add_files(p: argparse.ArgumentParser) -> None:
+    from harness.cli.identify import add_calibration_argument, add_unit_argument
+
+    add_unit_argument(p)
+    add_calibration_argument(p)
+
+
 def _add_node_arguments(p: argparse.ArgumentParser) -> None:
     add_bus_arguments(p)
     _add_actuator(p)
     add_seed_argument(p, None, "unit serial; omitted: the nominal unit")
+    _add_files(p)
     add_scheduling_arguments(p)
     _add_stats_out(p)
 
@@ -117,13 +126,13 @@ def _serve(build: NodeBuilder, args: argparse.Namespace, script: Script | None =
 def _emulator(args: argparse.Namespace) -> int:
     from harness.realtime.process import build_emulator
 
-    return _serve(build_emulator(args.seed, args.actuator, args.fault_injection), args)
+    return _serve(build_emulator(args.seed, args.actuator, args.fault_injection, unit=args.unit), args)
 
 
 def _ecu(args: argparse.Namespace) -> int:
     from harness.realtime.process import build_ecu
 
-    return _serve(build_ecu(args.seed, args.actuator), args)
+    return _serve(build_ecu(args.seed, args.actuator, unit=args.unit, calibration=args.calibration), args)
 
 
 def _demand(args: argparse.Namespace) -> int:
@@ -150,9 +159,11 @@ def _bench(args: argparse.Namespace) -> int:
     common = BusOptions.from_namespace(args).argv()
     unit = ["--actuator", args.actuator] + (["--seed", str(args.seed)] if args.seed is not None else [])
     unit += scheduling_from_namespace(args).argv()
+    unit += ["--unit", str(args.unit.resolve())] if args.unit is not None else []
+    ecu_files = ["--calibration", str(args.calibration.resolve())] if args.calibration is not None else []
     children = [
         Child("emulator", wgbench_argv("emulator", *common, *unit, *(["--fault-injection"] * args.fault_injection))),
-        Child("ecu", wgbench_argv("ecu", *common, *unit)),
+        Child("ecu", wgbench_argv("ecu", *common, *unit, *ecu_files)),
     ]
     if args.record is not None:
         children.append(Child("record", wgbench_argv("record", str(args.record), *common)))

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from dbc.errors import BenchError
 from harness.cli.args import add_seed_argument
+from harness.cli.identify import add_calibration_argument, add_unit_argument
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -20,6 +21,8 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p = subparsers.add_parser("run", help=help_text, description=help_text)
     p.add_argument("scenario", help="scenario name (see `wgbench scenarios`)")
     add_seed_argument(p, 1, "unit and noise seed (default 1)")
+    add_unit_argument(p)
+    add_calibration_argument(p)
     p.add_argument("--log", type=Path, help="record every frame (.log candump, .asc, .blf, ... by extension)")
     p.add_argument("--plot", type=Path, help="write a plot in the paper's layout (.png)")
     p.set_defaults(handler=_run)
@@ -42,9 +45,20 @@ def _scenarios(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from harness.experiments.report import print_result
-    from harness.experiments.scenarios import run_scenario
+    from harness.experiments.scenarios import get, run_scenario
+    from harness.nodes import params
 
-    result = run_scenario(args.scenario, seed=args.seed, record=args.log)
+    kwargs = {}
+    if args.unit is not None:
+        unit, actuator = params.load_unit(args.unit)
+        scenario = get(args.scenario)
+        if actuator != scenario.actuator:
+            raise BenchError(
+                f"{args.unit} describes a {actuator} unit; scenario {scenario.name} is {scenario.actuator}"
+            )
+        kwargs["unit"] = unit
+    cfg = params.load_calibration(args.calibration) if args.calibration is not None else None
+    result = run_scenario(args.scenario, seed=args.seed, record=args.log, ecu_config=cfg, **kwargs)
     print_result(result)
     if args.log:
         print(f"log: {args.log}")

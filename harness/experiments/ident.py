@@ -19,14 +19,24 @@ force) and reports it.
 
 from __future__ import annotations
 
+import contextlib
+import math
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
+import can
+import cantools
 import numpy as np
 import scipy.optimize
 import scipy.signal
 
+from dbc.codec import DBC_PATH
+from dbc.errors import ConfigError
 from ecu.model import Array, continuous_model, zoh
+from emulator.unit import Unit
 from harness.analysis.metrics import model_fit
+from harness.nodes.params import Model
 from harness.sim import SimBench, run_in_sim_time
 
 TS = 0.001
@@ -42,16 +52,8 @@ VALID_PULSES: tuple[tuple[float, float], ...] = (
 )  # fmt: skip
 
 
-@dataclass(frozen=True)
-class Identified:
-    """Eq. (1) parameters in the ECU's coordinates (K < 0: PWM above 50 % opens)."""
-
-    K_motor: float
-    T_motor: float
-    L_motor: float
-    u0_pct: float  # PWM deviation that balances the return spring (and exhaust force)
-    fit_ident_pct: float
-    fit_valid_pct: float
+# the result of an identification (also what a model file holds)
+Identified = Model
 
 
 def simulate(K: float, T: float, delay_steps: int, duty: Array, x0: float, u0: float = 0.0) -> Array:
@@ -91,7 +93,9 @@ async def holding_duty(bench: SimBench, position_pct: float = 50.0) -> float:
     return float(np.mean(duty[t >= bench.now - 0.2]))
 
 
-async def record(bench: SimBench, pulses: tuple[tuple[float, float], ...], hold_pct: float) -> tuple[Array, Array]:
+async def record_pulses(
+    bench: SimBench, pulses: tuple[tuple[float, float], ...], hold_pct: float
+) -> tuple[Array, Array]:
     """Play ``pulses`` open loop around ``hold_pct``; (duty, measured position) per 1 ms feedback frame."""
     t0 = bench.now
     for duration, deviation in pulses:
@@ -112,25 +116,267 @@ def open_loop_response(bench: SimBench, t0: float) -> tuple[Array, Array]:
     return duty_cmd[np.clip(idx, 0, duty_cmd.size - 1)], pos
 
 
-def identify(seed: int | None = 1, engine_rpm: float = 0.0, throttle_pct: float = 0.0) -> Identified:
-    """Identify eq. (1) on unit ``seed`` and validate it on other pulses (eq. 2).
+def simulate_friction(
+    K: float, T: float, fc: float, delay_steps: int, duty: Array, x0: float, u0: float = 0.0
+) -> Array:
+    """Eq. (1) with Coulomb friction ``fc`` (% PWM) on the motor's input, sampled every TS from rest at x0.
+
+    The speed follows the first-order lag exactly over each sample (ZOH), the
+    position integrates it by the trapezoidal rule; the shaft sticks where
+    the drive is within the friction band and its speed would change sign.
+    """
+    n = duty.size
+    drive = -(np.concatenate([np.zeros(delay_steps), duty - 50.0])[:n] - u0)  # closing positive
+    a = math.exp(-TS / T)
+    b = (1.0 - a) * abs(K)
+    out = np.empty(n)
+    x, w = x0, 0.0
+    for k, net in enumerate(drive.tolist()):
+        out[k] = x
+        w_old = w
+        if w == 0.0:
+            if -fc <= net <= fc:
+                continue
+            w = b * (net - fc if net > 0.0 else net + fc)
+        else:
+            nw = a * w + b * (net - fc if w > 0.0 else net + fc)
+            if (nw > 0.0) != (w > 0.0) and -fc <= net <= fc:
+                nw = 0.0
+            w = nw
+        x += 0.5 * (w + w_old) * TS
+    return out
+
+
+FIT_METHOD = (
+    "eq. (1) with Coulomb friction and an input offset, least squares (scipy least_squares) for each whole-sample "
+    "dead time, the best refined by a parabola; 1-sigma from the Jacobian, s^2 (J^T J)^-1"
+)
+
+
+def fit_model(duty: Array, pos: Array, source: str = "", valid: tuple[Array, Array] | None = None) -> Model:
+    """Fit eq. (1) with friction to one record (duty %, position % per TS); validate on ``valid`` (eq. 2)."""
+    if duty.size != pos.size or duty.size < 100:
+        raise ConfigError(f"identification needs >= 100 samples of command and position, got {duty.size}")
+    K0, T0, d0, u00 = fit_eq1(duty, pos)  # the linear fit: a start and the dead time's neighbourhood
+    results: dict[int, tuple[float, Array, Array]] = {}
+    for d in range(max(0, d0 - 2), d0 + 9):
+        res = scipy.optimize.least_squares(
+            lambda p, d=d: simulate_friction(p[0], p[1], p[2], d, duty, pos[0], p[3]) - pos,
+            x0=[K0, T0, 1.0, u00],
+            bounds=([-1000.0, 1e-3, 0.0, -20.0], [-0.1, 1.0, 20.0, 20.0]),
+            x_scale=[10.0, 0.01, 1.0, 1.0],
+            diff_step=3e-2,  # friction makes the cost piecewise smooth: finite differences over a span
+        )
+        results[d] = (float(res.cost), res.x, res.jac)
+    d_best = min(results, key=lambda d: results[d][0])
+    cost, x, jac = results[d_best]
+    K, T, fc, u0 = (float(v) for v in x)
+    dof = max(1, pos.size - 4)
+    s2 = 2.0 * cost / dof
+    try:
+        cov = s2 * np.linalg.inv(jac.T @ jac)
+        std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except np.linalg.LinAlgError:
+        std = np.full(4, math.inf)
+    # the dead time between whole samples: the vertex of the parabola through the costs around the best
+    L_steps, L_std = float(d_best), 0.5
+    if d_best - 1 in results and d_best + 1 in results:
+        c_m, c_0, c_p = results[d_best - 1][0], cost, results[d_best + 1][0]
+        curv = c_m - 2.0 * c_0 + c_p
+        if curv > 0.0:
+            L_steps = d_best - 0.5 * (c_p - c_m) / curv
+            L_std = max(0.1, math.sqrt(s2 / curv))  # cost rises by s^2/2 one sigma away
+    fit_id = model_fit(pos, simulate_friction(K, T, fc, d_best, duty, pos[0], u0))
+    fit_va = 0.0
+    if valid is not None:
+        vd, vp = valid
+        fit_va = model_fit(vp, simulate_friction(K, T, fc, d_best, vd, vp[0], u0))
+    return Model(
+        K_motor=K,
+        T_motor=T,
+        L_motor=L_steps * TS,
+        u0_pct=u0,
+        friction_coulomb_pct=fc,
+        K_motor_std=float(std[0]),
+        T_motor_std=float(std[1]),
+        L_motor_std=L_std * TS,
+        friction_coulomb_std=float(std[2]),
+        fit_ident_pct=fit_id,
+        fit_valid_pct=fit_va,
+        samples=int(pos.size),
+        Ts=TS,
+        source=source,
+        method=FIT_METHOD,
+    )
+
+
+def identify(
+    seed: int | None = 1,
+    engine_rpm: float = 0.0,
+    throttle_pct: float = 0.0,
+    *,
+    unit: Unit | None = None,
+    record: Path | str | None = None,
+) -> Model:
+    """Identify eq. (1) on unit ``seed`` (or ``unit``) and validate it on other pulses (eq. 2).
 
     By default with the engine off, as on an actuator test rig: the exhaust
     force depends on position and load, a bias eq. (1) has no term for.  The
-    identified gain is an *effective* one: Coulomb friction takes a fixed
-    share of every pulse, so it comes out below the motor's.
+    fit includes the Coulomb friction of the gear train, which otherwise
+    takes a fixed share of every pulse and shows as a low gain.  ``record``
+    writes every frame to a log that :func:`identify_log` reads back.
     """
 
     async def main() -> tuple[tuple[Array, Array], tuple[Array, Array]]:
-        async with SimBench(seed=seed, start_pct=50.0, engine_rpm=engine_rpm, throttle_pct=throttle_pct) as bench:
+        async with SimBench(
+            seed=seed, unit=unit, start_pct=50.0, engine_rpm=engine_rpm, throttle_pct=throttle_pct, record=record
+        ) as bench:
             hold = await holding_duty(bench)
-            ident = await record(bench, IDENT_PULSES, hold)
+            ident = await record_pulses(bench, IDENT_PULSES, hold)
             await holding_duty(bench)  # back to mid travel, same operating point
-            valid = await record(bench, VALID_PULSES, hold)
+            valid = await record_pulses(bench, VALID_PULSES, hold)
             return ident, valid
 
     (d_id, y_id), (d_va, y_va) = run_in_sim_time(main)
-    K, T, delay, u0 = fit_eq1(d_id, y_id)
-    fit_id = model_fit(y_id, simulate(K, T, delay, d_id, y_id[0], u0))
-    fit_va = model_fit(y_va, simulate(K, T, delay, d_va, y_va[0], u0))
-    return Identified(K, T, delay * TS, u0, fit_id, fit_va)
+    source = "bench, unit file" if unit is not None else f"bench, unit {seed}"
+    return fit_model(d_id, y_id, source=f"{source}, open-loop square pulses, engine off", valid=(d_va, y_va))
+
+
+# --- a user's own log -----------------------------------------------------------------------
+OPEN_LOOP_MODE = 5  # ECU_Status.Status_Mode OPEN_LOOP
+MIN_SEGMENT_S = 0.3
+
+
+@dataclass(frozen=True)
+class LogSignals:
+    """Which signals of a log are the command and the position, and how they scale.
+
+    The position is either a signal in % (``position``, 100 = closed; times
+    ``position_scale`` plus ``position_offset``) or a sensor voltage
+    (``voltage``) mapped by the stop voltages ``v_closed``/``v_open``.
+    """
+
+    command: str = "WG_Command.Command_Duty"
+    position: str | None = None
+    voltage: str | None = "WG_Feedback.Feedback_SensorVoltage"
+    v_closed: float = 0.5
+    v_open: float = 4.5
+    command_scale: float = 1.0
+    command_offset: float = 0.0
+    position_scale: float = 1.0
+    position_offset: float = 0.0
+    mode: str | None = "ECU_Status.Status_Mode"  # segments: where it is OPEN_LOOP (None or absent: the window)
+
+
+def _read_log(
+    path: Path, dbc: Path | None, wanted: set[str], optional: str | None = None
+) -> dict[str, tuple[list[float], list[float]]]:
+    """(timestamps, values) of the ``Message.Signal`` names in ``wanted``, decoded from a python-can log."""
+    try:
+        db = cantools.database.load_file(str(dbc or DBC_PATH))
+    except (OSError, cantools.database.UnsupportedDatabaseFormatError) as err:
+        raise ConfigError(f"{dbc}: cannot load the DBC: {err}") from None
+    if not isinstance(db, cantools.database.can.Database):
+        raise ConfigError(f"{dbc}: not a CAN database")
+    by_id: dict[int, tuple[Any, list[tuple[str, str]]]] = {}
+    for name in wanted:
+        msg_name, _, sig = name.partition(".")
+        try:
+            msg = db.get_message_by_name(msg_name)
+        except KeyError:
+            raise ConfigError(
+                f"{path}: no message {msg_name!r} in the DBC (signals are named Message.Signal)"
+            ) from None
+        if sig not in [s.name for s in msg.signals]:
+            raise ConfigError(f"{path}: message {msg_name} has no signal {sig!r}")
+        by_id.setdefault(msg.frame_id, (msg, []))[1].append((name, sig))
+    out: dict[str, tuple[list[float], list[float]]] = {n: ([], []) for n in wanted}
+    try:
+        reader = can.LogReader(str(path))
+    except (OSError, ValueError) as err:
+        raise ConfigError(f"{path}: cannot read as a CAN log: {err}") from None
+    with contextlib.closing(reader) if hasattr(reader, "close") else contextlib.nullcontext(reader):
+        for m in reader:
+            entry = by_id.get(m.arbitration_id)
+            if entry is None or m.is_error_frame or m.is_remote_frame:
+                continue
+            msg, names = entry
+            try:
+                values = msg.decode(bytes(m.data), decode_choices=False)
+            except Exception:  # a frame cantools cannot decode (short, corrupted): skipped
+                continue
+            for name, sig in names:
+                out[name][0].append(float(m.timestamp))
+                out[name][1].append(float(values[sig]))
+    for name, (ts, _) in out.items():
+        if not ts and name != optional:
+            raise ConfigError(f"{path}: no frames of {name} in the log")
+    return out
+
+
+def log_segments(
+    path: Path | str,
+    signals: LogSignals | None = None,
+    *,
+    dbc: Path | None = None,
+    windows: list[tuple[float, float]] | None = None,
+) -> list[tuple[Array, Array]]:
+    """(duty %, position %) on a TS grid for each segment of a log.
+
+    Segments are ``windows`` (times as in the log), or else the runs where
+    the mode signal says OPEN_LOOP (at least 0.3 s each), or else the whole log.
+    """
+    sig = signals or LogSignals()
+    path = Path(path)
+    pos_name = sig.position or sig.voltage
+    if pos_name is None:
+        raise ConfigError("identification from a log needs a position or a sensor-voltage signal")
+    wanted = {sig.command, pos_name} | ({sig.mode} if sig.mode and windows is None else set())
+    data = _read_log(path, dbc, wanted, optional=sig.mode)
+    t_cmd = np.array(data[sig.command][0])
+    u = sig.command_offset + sig.command_scale * np.array(data[sig.command][1])
+    t_pos = np.array(data[pos_name][0])
+    raw = np.array(data[pos_name][1])
+    if sig.position is not None:
+        pos = sig.position_offset + sig.position_scale * raw
+    else:
+        pos = 100.0 * (sig.v_open - raw) / (sig.v_open - sig.v_closed)
+    if windows is None:
+        windows = []
+        if sig.mode and data.get(sig.mode, ([], []))[0]:
+            t_m, mode = np.array(data[sig.mode][0]), np.array(data[sig.mode][1])
+            ol = mode == OPEN_LOOP_MODE
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], ol.astype(int), [0]])))
+            for a, b in zip(edges[::2], edges[1::2], strict=True):
+                t0, t1 = float(t_m[a]) + 0.05, float(t_m[b - 1])  # the ECU has switched to open loop
+                if t1 - t0 >= MIN_SEGMENT_S:
+                    windows.append((t0, t1))
+        if not windows:
+            windows = [(float(t_pos[0]), float(t_pos[-1]))]
+    out = []
+    period = float(np.median(np.diff(t_pos))) if t_pos.size > 1 else TS
+    for t0, t1 in windows:
+        if abs(period - TS) < 0.1 * TS:  # sampled at TS already: its own timestamps
+            keep = (t_pos >= t0) & (t_pos <= t1)
+            grid, y = t_pos[keep], pos[keep]
+        else:
+            grid = np.arange(max(t0, t_pos[0]), min(t1, t_pos[-1]), TS)
+            y = np.interp(grid, t_pos, pos)
+        idx = np.searchsorted(t_cmd, grid, side="right") - 1  # the command in force at each sample
+        if grid.size < 100 or (idx < 0).all():
+            raise ConfigError(f"{path}: window {t0:.3f}..{t1:.3f} s holds fewer than 100 samples")
+        out.append((u[np.clip(idx, 0, u.size - 1)], y))
+    return out
+
+
+def identify_log(
+    path: Path | str,
+    signals: LogSignals | None = None,
+    *,
+    dbc: Path | None = None,
+    windows: list[tuple[float, float]] | None = None,
+) -> Model:
+    """Identify eq. (1) from a recorded log: the first segment fits, the second (if any) validates."""
+    segments = log_segments(path, signals, dbc=dbc, windows=windows)
+    (duty, pos), valid = segments[0], (segments[1] if len(segments) > 1 else None)
+    return fit_model(duty, pos, source=f"log {Path(path).name}", valid=valid)

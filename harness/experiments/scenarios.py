@@ -13,7 +13,7 @@ trace and the per-step metrics, judged on the emulator's ground truth
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -255,6 +255,16 @@ for _rpm in (2400.0, 3000.0):
         )
 register(
     Scenario(
+        "small3000",
+        "electric wastegate, small steps 30 -> 40 -> 30 % at 3000 rpm, 25 % throttle, pulsation filter on",
+        (Step(0.0, 30.0), Step(0.5, 40.0), Step(1.0, 30.0)),
+        1.5,
+        engine_rpm=3000.0,
+        paper_figure="14",
+    )
+)
+register(
+    Scenario(
         "pulsation-ramp",
         "electric wastegate, holding 50 % while the engine ramps 2400 -> 3000 rpm: the filter retunes",
         (Step(0.0, 50.0), Step(2.5, 30.0)),
@@ -295,15 +305,32 @@ def evaluate(scenario: Scenario, trace: Trace, seed: int | None, t0: float = 0.0
     return result
 
 
+def scenario_config(scenario: Scenario, base: EcuConfig | None = None) -> EcuConfig:
+    """The ECU configuration a scenario runs with: ``base`` (a calibration; default the ECU's own)
+    with the scenario's controller, controller parameters and ECU overrides where it sets them."""
+    if base is None:
+        return EcuConfig(controller=scenario.controller, controller_params=scenario.controller_params, **scenario.ecu)
+    changes: dict[str, Any] = dict(scenario.ecu)
+    if scenario.controller is not None:
+        changes["controller"] = scenario.controller
+    if scenario.controller_params is not None:
+        changes["controller_params"] = scenario.controller_params
+    return replace(base, **changes)
+
+
 async def run_scenario_async(
-    scenario: Scenario, seed: int | None = 1, record: Path | str | None = None, **bench_kwargs: Any
+    scenario: Scenario,
+    seed: int | None = 1,
+    record: Path | str | None = None,
+    ecu_config: EcuConfig | None = None,
+    **bench_kwargs: Any,
 ) -> ScenarioResult:
-    """Run ``scenario`` on a new :class:`SimBench` in the running (simulated-time) loop."""
-    cfg = EcuConfig(
-        controller=scenario.controller,
-        controller_params=scenario.controller_params,
-        **scenario.ecu,
-    )
+    """Run ``scenario`` on a new :class:`SimBench` in the running (simulated-time) loop.
+
+    ``ecu_config`` is the calibration to start from (:func:`scenario_config`);
+    ``bench_kwargs`` go to the bench (e.g. ``unit=``).
+    """
+    cfg = scenario_config(scenario, ecu_config)
     kwargs: dict[str, Any] = {"start_pct": scenario.steps[0].demand_pct, **scenario.bench, **bench_kwargs}
     async with SimBench(
         actuator=scenario.actuator,
@@ -325,8 +352,12 @@ async def run_scenario_async(
 
 
 def run_scenario(
-    name_or_scenario: str | Scenario, seed: int | None = 1, record: Path | str | None = None, **bench_kwargs: Any
+    name_or_scenario: str | Scenario,
+    seed: int | None = 1,
+    record: Path | str | None = None,
+    ecu_config: EcuConfig | None = None,
+    **bench_kwargs: Any,
 ) -> ScenarioResult:
     """Run a scenario to completion in simulated time (synchronous entry point)."""
     scenario = get(name_or_scenario) if isinstance(name_or_scenario, str) else name_or_scenario
-    return run_in_sim_time(lambda: run_scenario_async(scenario, seed, record, **bench_kwargs))
+    return run_in_sim_time(lambda: run_scenario_async(scenario, seed, record, ecu_config, **bench_kwargs))

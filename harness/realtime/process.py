@@ -30,10 +30,10 @@ import can
 from dbc.codec import default_codec
 from dbc.errors import ConfigError
 from ecu.app import Calibration, EcuConfig
-from emulator.unit import draw_unit
+from emulator.unit import Unit, draw_unit
 from harness.buses.factory import open_bus
 from harness.errors import NodeFailedError
-from harness.nodes import wiring
+from harness.nodes import params, wiring
 from harness.nodes.demand_profile import Step
 from harness.nodes.vehicle import VehicleStep
 from harness.runtime.clock import Clock
@@ -51,16 +51,27 @@ NodeBuilder = Callable[[Clock, can.BusABC], Node]
 Script = Callable[[Node], Awaitable[None]]
 
 
-def ecu_calibration(seed: int | None) -> Calibration:
-    """The ECU's sensor calibration: the EOL sheet of unit ``seed``, nominal without a seed."""
-    if seed is None:
+def ecu_calibration(seed: int | None, unit: Unit | None = None) -> Calibration:
+    """The ECU's sensor calibration: the EOL sheet of ``unit`` or unit ``seed``, nominal without either."""
+    if unit is None and seed is None:
         return Calibration()
-    return Calibration(*draw_unit(seed).stop_voltages(), source="eol")
+    return Calibration(*(unit or draw_unit(seed)).stop_voltages(), source="eol")
 
 
-def build_emulator(seed: int | None, actuator: str = "electric", fault_injection: bool = False) -> NodeBuilder:
-    """Builder of the emulator node for unit ``seed`` (None: the nominal unit)."""
-    unit = draw_unit(seed)
+def _unit(seed: int | None, unit: Unit | Path | str | None) -> Unit:
+    if isinstance(unit, str | Path):
+        return params.load_unit(unit)[0]
+    return unit if unit is not None else draw_unit(seed)
+
+
+def build_emulator(
+    seed: int | None,
+    actuator: str = "electric",
+    fault_injection: bool = False,
+    unit: Unit | Path | str | None = None,
+) -> NodeBuilder:
+    """Builder of the emulator node for unit ``seed`` (None: the nominal unit), or ``unit`` (a unit file)."""
+    unit = _unit(seed, unit)
 
     def build(clock: Clock, bus: can.BusABC) -> Node:
         codec = default_codec()
@@ -72,9 +83,20 @@ def build_emulator(seed: int | None, actuator: str = "electric", fault_injection
     return build
 
 
-def build_ecu(seed: int | None, actuator: str = "electric") -> NodeBuilder:
-    """Builder of the ECU node, calibrated by :func:`ecu_calibration`."""
-    config = replace(EcuConfig(), calibration=ecu_calibration(seed), actuator=actuator)
+def build_ecu(
+    seed: int | None,
+    actuator: str = "electric",
+    unit: Unit | Path | str | None = None,
+    calibration: EcuConfig | Path | str | None = None,
+) -> NodeBuilder:
+    """Builder of the ECU node: ``calibration`` (a calibration file; default the ECU's own), its stop
+    voltages the EOL sheet of ``unit`` or unit ``seed`` (:func:`ecu_calibration`), or the file's without either."""
+    if isinstance(calibration, str | Path):
+        calibration = params.load_calibration(calibration)
+    base = calibration or EcuConfig()
+    stops = base.calibration if calibration is not None and unit is None and seed is None else None
+    the_unit = _unit(seed, unit) if unit is not None else None
+    config = replace(base, calibration=stops or ecu_calibration(seed, the_unit), actuator=actuator)
 
     def build(clock: Clock, bus: can.BusABC) -> Node:
         codec = default_codec()
