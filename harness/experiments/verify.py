@@ -166,7 +166,7 @@ class Population:
         return rows
 
     def worst(self, k: int = 3) -> list[UnitVerdict]:
-        return sorted(self.units, key=lambda u: (-u.score, u.index))[:k]
+        return sorted(self.units, key=lambda u: (u.stable, -u.score, u.index))[:k]  # unstable units first
 
 
 def verify(
