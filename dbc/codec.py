@@ -9,6 +9,12 @@ a NaN/inf or an out-of-range value raises :class:`~dbc.errors.EncodeError`.
 Decoding never raises for what a bus can deliver: a wrong length, a bad CRC,
 an unknown ID or an out-of-range field become a status, so the node at the
 edge can count it and carry on.
+
+The diagnostic messages (DBC attribute ``DiagTransport`` = ISOTP: the UDS
+request and response IDs) carry ISO-TP frames, which have no CRC or alive
+counter of their own.  They are not :attr:`Codec.specs`; the codec lists
+them in :attr:`Codec.raw` and a :class:`Receiver` hands them on as they are
+(``Decoded.data``), never E2E-checked.
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ class Decoded(NamedTuple):
     status: E2EStatus
     counter: int = -1
     lost: int = 0
+    data: bytes = b""  # the payload of a raw (diagnostic) frame; empty for an E2E message
 
 
 _EMPTY: Mapping[str, float] = {}
@@ -62,6 +69,22 @@ class MessageSpec:
     ranges: Mapping[str, tuple[float, float]] = field(repr=False)
     message: Message = field(repr=False)
     packer: FastPacker | None = field(default=None, repr=False)
+
+
+@dataclass(frozen=True)
+class RawSpec:
+    """A diagnostic message of the DBC: raw frames (ISO-TP), no signals decoded, no E2E."""
+
+    name: str
+    frame_id: int
+    length: int  # the longest payload; a frame may be shorter (ISO-TP without padding)
+
+
+def is_raw(msg: Message) -> bool:
+    """Whether ``msg`` carries raw diagnostic frames (DBC attribute ``DiagTransport`` = ISOTP)."""
+    attrs = msg.dbc.attributes if msg.dbc else {}
+    attr = attrs.get("DiagTransport")
+    return attr is not None and attr.value in (1, "ISOTP")
 
 
 def _spec(msg: Message) -> MessageSpec:
@@ -108,14 +131,25 @@ class Codec:
         if not isinstance(database, cantools.database.can.Database):
             raise CodecError(f"{self.path} is not a CAN database")
         self.database: cantools.database.can.Database = database
-        self.specs: dict[str, MessageSpec] = {}
+        self.specs: dict[str, MessageSpec] = {}  # the E2E-protected messages
         self.by_id: dict[int, MessageSpec] = {}
+        self.raw: dict[str, RawSpec] = {}  # the diagnostic messages (raw ISO-TP frames)
         for msg in self.database.messages:
+            if is_raw(msg):
+                self.raw[msg.name] = RawSpec(msg.name, msg.frame_id, msg.length)
+                continue
             spec = _spec(msg)
             if not fast:
                 spec = replace(spec, packer=None)
             self.specs[spec.name] = spec
             self.by_id[spec.frame_id] = spec
+        # every identifier of the DBC, E2E and raw: a frame at any other is an unknown ID
+        self.known_ids: frozenset[int] = frozenset(self.by_id) | {r.frame_id for r in self.raw.values()}
+
+    def frame_id(self, name: str) -> int:
+        """The identifier of message ``name``, E2E or raw; raises UnknownMessageError."""
+        raw = self.raw.get(name)
+        return raw.frame_id if raw is not None else self.spec(name).frame_id
 
     def spec(self, name: str) -> MessageSpec:
         """The spec of message ``name``; raises UnknownMessageError."""
@@ -202,13 +236,17 @@ class Receiver:
     def __init__(self, codec: Codec, names: tuple[str, ...] | None = None, max_delta: int = 3) -> None:
         self.codec = codec
         wanted = names if names is not None else tuple(codec.specs)
-        self._seq = {codec.spec(n).frame_id: SequenceCheck(max_delta) for n in wanted}
-        self._rx = {codec.spec(n).frame_id: (codec.spec(n), self._seq[codec.spec(n).frame_id]) for n in wanted}
-        self.frame_ids: frozenset[int] = frozenset(self._seq)  # the IDs this receiver listens to
+        raw = tuple(n for n in wanted if n in codec.raw)
+        e2e = tuple(n for n in wanted if n not in codec.raw)
+        self._seq = {codec.spec(n).frame_id: SequenceCheck(max_delta) for n in e2e}
+        self._rx = {codec.spec(n).frame_id: (codec.spec(n), self._seq[codec.spec(n).frame_id]) for n in e2e}
+        self._raw = {codec.raw[n].frame_id: codec.raw[n] for n in raw}
+        # the IDs this receiver listens to
+        self.frame_ids: frozenset[int] = frozenset(self._seq) | frozenset(self._raw)
 
     def accepts(self, frame_id: int) -> bool:
         """Whether this receiver listens to ``frame_id``."""
-        return frame_id in self._seq
+        return frame_id in self.frame_ids
 
     def decode(self, frame_id: int, data: bytes | bytearray) -> Decoded:
         """Decode and supervise the counter; never raises for bus data.
@@ -218,7 +256,12 @@ class Receiver:
         """
         entry = self._rx.get(frame_id)
         if entry is None:
-            return Decoded(None, _EMPTY, E2EStatus.UNKNOWN_ID)
+            raw = self._raw.get(frame_id)
+            if raw is None:
+                return Decoded(None, _EMPTY, E2EStatus.UNKNOWN_ID)
+            if not 0 < len(data) <= raw.length:
+                return Decoded(raw.name, _EMPTY, E2EStatus.WRONG_LENGTH)
+            return Decoded(raw.name, _EMPTY, E2EStatus.OK, -1, 0, bytes(data))  # ISO-TP: passed on as it is
         spec, seq = entry
         if spec.packer is None:
             decoded = self.codec.decode(frame_id, data)

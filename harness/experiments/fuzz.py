@@ -129,7 +129,7 @@ def _random_frame(rng: random.Random, codec: Codec, specs: list, must_reject: bo
     )
     if kind == "garbage":
         fid = rng.randrange(0x800)
-        while must_reject and fid in codec.by_id:
+        while must_reject and fid in codec.known_ids:
             fid = rng.randrange(0x800)
         return kind, can.Message(arbitration_id=fid, data=rng.randbytes(rng.randrange(9)), is_extended_id=False)
     spec = rng.choice(specs)

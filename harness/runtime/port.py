@@ -39,7 +39,7 @@ class BusPort:
         self.tx_names = tuple(tx)
         # the E2E-supervised decoder of the receive set; a wrapper of it may be given (the fuzzer watches it)
         self.receiver: FrameDecoder = receiver if receiver is not None else Receiver(codec, self.rx_names)
-        self._own_ids = frozenset(codec.spec(n).frame_id for n in self.tx_names)
+        self._own_ids = frozenset(codec.frame_id(n) for n in self.tx_names)
         self.max_rx_per_poll = max_rx_per_poll
         self.tap = tap
         self.stats = RxStats()
@@ -60,7 +60,7 @@ class BusPort:
             self.bus,
             self.receiver,
             self._own_ids,
-            self.codec.by_id,
+            self.codec.known_ids,
             self.stats,
             self.last_status,
             self.tap,
