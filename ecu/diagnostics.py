@@ -25,6 +25,16 @@ a failure that survives its debounce is confirmed at once.  Debounce is
 counter based (as AUTOSAR Dem's counter debouncing): ``fail_after`` failing
 samples in a row qualify the failure, ``heal_after`` passing samples in a row
 clear testFailed.
+
+Freeze frame and aging (read over UDS, ReadDTCInformation 0x04 / 0x06): the
+moment a DTC is confirmed its :class:`Snapshot` is taken (position, demand,
+duty, sensor voltage, engine speed and time, as the monitors saw them in that
+sample); it stays until the DTC is cleared.  ``aging`` counts the operation
+cycles that ended without a failure since the last one.  An **operation
+cycle** on the bench is one run of the ECU application: it starts when the
+ECU starts and ends with an ECUReset (UDS 0x11), which starts the next one
+(:meth:`Dtc.new_cycle`); the DTC memory survives the reset, as a real ECU's
+non-volatile memory does.
 """
 
 from __future__ import annotations
@@ -75,6 +85,18 @@ DTC_CODES: dict[DtcId, int] = {
 }
 
 
+@dataclass(frozen=True)
+class Snapshot:
+    """A DTC's freeze frame: what the ECU saw in the sample it was confirmed."""
+
+    t: float  # bench time, s
+    position_pct: float  # measured position (from the raw sensor voltage)
+    demand_pct: float
+    duty_pct: float  # the command of the sample before
+    voltage_v: float  # sensor voltage; 0.0 if none was received yet
+    engine_rpm: float
+
+
 class Dtc:
     """One diagnostic trouble code with counter debouncing and its status byte."""
 
@@ -91,6 +113,8 @@ class Dtc:
         self._passes = 0
         self.first_failed_t: float | None = None
         self.confirmed_t: float | None = None
+        self.snapshot: Snapshot | None = None  # freeze frame taken at confirmation (Monitors)
+        self.aging = 0  # operation cycles ended without a failure since the last one
 
     @property
     def failed(self) -> bool:
@@ -126,6 +150,7 @@ class Dtc:
                 st |= TEST_FAILED | TEST_FAILED_THIS_CYCLE | PENDING | FAILED_SINCE_CLEAR | WARNING_INDICATOR
                 st |= CONFIRMED  # confirmation threshold 1: the bench is one operation cycle
                 self.occurrences = min(self.occurrences + 1, 255)
+                self.aging = 0
                 if self.confirmed_t is None:
                     self.confirmed_t = t
         else:
@@ -142,6 +167,24 @@ class Dtc:
         self.occurrences = 0
         self._fails = self._passes = 0
         self.confirmed_t = None
+        self.snapshot = None
+        self.aging = 0
+
+    def new_cycle(self) -> None:
+        """The operation cycle ended (ECUReset) and the next begins.
+
+        A confirmed DTC that did not fail in the ended cycle ages by one;
+        testFailedThisOperationCycle clears, testNotCompletedThisOperationCycle
+        sets, pendingDTC clears unless the test failed in the ended cycle;
+        the debounce starts over.  testFailed keeps the last result.
+        """
+        st = self.status
+        if st & CONFIRMED and not st & TEST_FAILED_THIS_CYCLE:
+            self.aging = min(self.aging + 1, 255)
+        if not st & TEST_FAILED_THIS_CYCLE:
+            st &= ~PENDING
+        self.status = (st & ~TEST_FAILED_THIS_CYCLE) | NOT_COMPLETED_THIS_CYCLE
+        self._fails = self._passes = 0
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
-from ecu.diagnostics import DiagnosticLimits, Dtc, DtcId, E2EState
+from ecu.diagnostics import CONFIRMED, DiagnosticLimits, Dtc, DtcId, E2EState, Snapshot
 
 
 class Reaction(enum.IntEnum):
@@ -82,6 +82,7 @@ class Inputs:
     motor_fault: bool
     overtemp: bool
     learn_failed: bool
+    engine_rpm: float = 0.0  # for the freeze frame
 
 
 class Monitors:
@@ -136,6 +137,7 @@ class Monitors:
         motor_fault: bool,
         overtemp: bool,
         learn_failed: bool,
+        engine_rpm: float = 0.0,
     ) -> Reaction:
         """:meth:`sample` with the :class:`Inputs` fields as arguments, for the 1 kHz ECU sample.
 
@@ -184,6 +186,7 @@ class Monitors:
                 motor_fault,
                 overtemp,
                 learn_failed,
+                engine_rpm,
             ),
         )
 
@@ -205,9 +208,12 @@ class Monitors:
         )
         changed = False
         for dtc_id, failed in results:
-            if d[dtc_id].report(t, failed):
+            dtc = d[dtc_id]
+            if dtc.report(t, failed):
                 changed = True
-                self.changed.append(d[dtc_id])
+                self.changed.append(dtc)
+                if dtc.snapshot is None and dtc.status & CONFIRMED:
+                    dtc.snapshot = _snapshot(t, x)
         tracking = None
         if x.controlling and in_range_known and not self._sensor_suspect():
             tracking = abs(x.demand_pct - x.position_pct) > lim.plausibility_error_pct
@@ -218,9 +224,12 @@ class Monitors:
             (DtcId.POSITION_PLAUSIBILITY, None if no_vacuum else tracking),
             (DtcId.VACUUM_LOW, True if no_vacuum else (False if tracking is False else None)),
         ):
-            if d[dtc_id].report(t, failed):
+            dtc = d[dtc_id]
+            if dtc.report(t, failed):
                 changed = True
-                self.changed.append(d[dtc_id])
+                self.changed.append(dtc)
+                if dtc.snapshot is None and dtc.status & CONFIRMED:
+                    dtc.snapshot = _snapshot(t, x)
         if changed:  # the reaction can only change with a status byte
             table = self._table
             self.reaction = max((table[i] for i, dtc in d.items() if dtc.failed), default=Reaction.NONE)
@@ -240,6 +249,16 @@ class Monitors:
         """A DTC is confirmed (until cleared)."""
         return any(dtc.confirmed for dtc in self.dtcs.values())
 
+    def new_cycle(self, previous: Monitors) -> None:
+        """Take over the DTC memory of ``previous`` (the ECU restarted) and begin a new operation cycle."""
+        for dtc_id, dtc in previous.dtcs.items():
+            if dtc_id in self.dtcs:
+                dtc.new_cycle()
+                self.dtcs[dtc_id] = dtc
+                self.changed.append(dtc)
+        self.reaction = max((self._table[i] for i, dtc in self.dtcs.items() if dtc.failed), default=Reaction.NONE)
+        self._quiet = False
+
     def clear(self) -> None:
         """ClearDiagnosticInformation for every DTC."""
         for dtc in self.dtcs.values():
@@ -247,3 +266,9 @@ class Monitors:
             self.changed.append(dtc)
         self.reaction = Reaction.NONE
         self._quiet = False
+
+
+def _snapshot(t: float, x: Inputs) -> Snapshot:
+    """The freeze frame of a DTC confirmed in this sample."""
+    v = x.voltage_v if x.voltage_v is not None else 0.0
+    return Snapshot(t, x.position_pct, x.demand_pct, x.duty_pct, v, x.engine_rpm)
