@@ -212,6 +212,7 @@ class EcuApp:
             self.motor_fault,
             self.overtemp,
             self.learn_failed,
+            self.engine_rpm,
         )
         if self.voltage_v is None:
             return self._output(Mode.INIT, False, 50.0)
@@ -285,6 +286,14 @@ class EcuApp:
         else:
             self.learn_failed = True  # a diagnostic, not a hang: the previous calibration stays
             self.learn_reason = af.reason
+
+    def request_autofind(self) -> bool:
+        """Ask for an end-stop find (as Demand_Request AUTOFIND does); False if this actuator has none."""
+        if not self._can_autofind:
+            return False
+        if self.autofind is None:
+            self._autofind_pending = True
+        return True
 
     @property
     def autofind_pending(self) -> bool:

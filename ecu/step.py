@@ -5,6 +5,14 @@ sample, send WG_Command; every 10 ms ECU_Status and one ECU_Dtc (round
 robin), and at once the ECU_Dtc of every DTC whose status byte changed;
 every 100 ms ECU_Learn, one ECU_RxStats row and ECU_LoopStats.
 
+Diagnostics: ISO-TP frames on UDS_PhysReq / UDS_FuncReq go to the ECU's
+ISO-TP endpoint (:mod:`ecu.isotp`), a complete request to the UDS server
+(:mod:`ecu.uds`), its response back out on UDS_Resp.  Until the first
+diagnostic frame arrives none of that runs, so a bench without a tester
+sends exactly what it sent before.  Per step at most one request is served
+and at most two ISO-TP frames are sent (a flow control and a data frame):
+the diagnostic work of a step is bounded whatever the tester does.
+
 :data:`INPUTS` and :data:`OUTPUTS` say, as data, which DBC signals feed the
 application and which of its outputs each sent message carries (checked
 against the DBC by the tests).
@@ -13,15 +21,19 @@ against the DBC by the tests).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 from dbc.codec import Codec, Decoded
 from dbc.rxstats import RxStats
 from dbc.step import Frame, LoopView, Transmitter, loop_stats_values
 from ecu.app import EcuApp, EcuConfig
 from ecu.diagnostics import Dtc
+from ecu.isotp import IsoTp
+from ecu.uds import Context, UdsServer
 
-RX = ("WG_Feedback", "WG_Demand", "ENG_Status")
-TX = ("WG_Command", "ECU_Status", "ECU_Learn", "ECU_Dtc", "ECU_RxStats", "ECU_LoopStats")
+RX = ("WG_Feedback", "WG_Demand", "ENG_Status", "UDS_PhysReq", "UDS_FuncReq")
+TX = ("WG_Command", "ECU_Status", "ECU_Learn", "ECU_Dtc", "ECU_RxStats", "ECU_LoopStats", "UDS_Resp")
+DIAG_RX = {"UDS_PhysReq": False, "UDS_FuncReq": True}  # diagnostic request -> functionally addressed
 RXSTATS_INDEX = {"WG_Feedback": 0, "ENG_Status": 1, "WG_Demand": 2}
 
 # DBC signal -> EcuApp input, per received message (the arguments of on_feedback / on_demand / on_engine)
@@ -59,6 +71,11 @@ class EcuStep:
     def __init__(self, codec: Codec, config: EcuConfig | None = None) -> None:
         self.app = EcuApp(config)
         self.out = Transmitter(codec, TX)
+        self.isotp = IsoTp()
+        self.uds = UdsServer()
+        self.resp_id = codec.frame_id("UDS_Resp")
+        self.diag_active = False  # a diagnostic frame has arrived: the UDS server runs from now on
+        self.restarts = 0
         self._rx_row = 0
         self._dtc_row = 0
         self._fb_ok = 0  # the feedback's receive counters at the last step
@@ -82,6 +99,9 @@ class EcuStep:
                 )
             elif frame.name == "ENG_Status":
                 app.on_engine(now, sig["Engine_Speed"], sig["Engine_Load"])
+            elif frame.name in DIAG_RX:
+                self.isotp.on_frame(now, frame.data, DIAG_RX[frame.name])
+                self.diag_active = True
         app.on_feedback_e2e(now, fb_ok, fb_bad)
         energised, duty = app.step(now)
         out = self.out
@@ -98,7 +118,45 @@ class EcuStep:
             self._dtc_row += 1
         if k % 100 == 0:
             self._send_slow(rx, loop)
+        if self.diag_active:
+            self._diagnostics(now, rx, loop)
         return out.take()
+
+    def _diagnostics(self, now: float, rx: RxStats, loop: LoopView) -> None:
+        """One step of the UDS server: at most one request served, at most two ISO-TP frames sent."""
+        tp, uds = self.isotp, self.uds
+        if uds.reset_requested and not tp.sending:
+            self.restart()
+        if not tp.sending:
+            response = None
+            request = tp.take()
+            if request is not None:
+                response = uds.handle(now, request[0], request[1], self.app, Context(rx, loop))
+            else:
+                response = uds.poll(now, self.app)
+            if response is not None:
+                tp.send(now, response)
+        for data in tp.poll(now):
+            self.out.raw(self.resp_id, data)
+
+    def restart(self) -> None:
+        """ECUReset: the application starts again (de-energised, INIT) with the calibration it had.
+
+        The learned (or written) calibration and the DTC memory are kept, as a
+        real ECU keeps them in non-volatile memory; a new operation cycle begins.
+        """
+        old = self.app
+        params = getattr(old.controller, "p", old.cfg.controller_params)
+        cfg = replace(
+            old.cfg,
+            calibration=old.calibration,
+            controller_params=params,
+            autofind_at_start=old.cfg.autofind_at_start and old.calibration.source == "nominal",
+        )
+        self.app = EcuApp(cfg)
+        self.app.monitors.new_cycle(old.monitors)
+        self.uds.restart()
+        self.restarts += 1
 
     def _send_status(self) -> None:
         app = self.app
