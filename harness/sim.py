@@ -169,6 +169,12 @@ class SimBench:
             self._failure_reported = True
             raise NodeFailedError(f"{failed[0].name} failed: {failed[0].error!r}") from failed[0].error
 
+    def open_bus(self) -> can.BusABC:
+        """Another bus on the bench's channel (a tester's), closed with the bench; only once entered."""
+        if not self.channel:
+            raise ConfigError("open_bus needs a running bench (async with SimBench(...) as bench)")
+        return self._bus(self.channel)
+
     # --- the scenario API -------------------------------------------------------
     async def run_for(self, seconds: float) -> None:
         """Let the bench run for ``seconds`` (simulated in a SimEventLoop)."""
