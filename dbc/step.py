@@ -102,9 +102,11 @@ class Transmitter:
 def loop_stats_values(prefix: str, loop: LoopView) -> dict[str, float]:
     """The signals of a loop-statistics message (ECU_LoopStats, ACT_LoopStats): recent p50/p99, max, late ticks."""
     p50, p99 = loop.recent_percentiles()
+    # a tick may start a rounding error before its deadline (a loop runs a timer up to its clock
+    # resolution early, and a simulated clock sums float steps): the unsigned field reads that as 0
     return {
-        f"{prefix}_LatenessP50": min(p50 * 1e3, 40.95),
-        f"{prefix}_LatenessP99": min(p99 * 1e3, 40.95),
-        f"{prefix}_LatenessMax": min(loop.max_s * 1e3, 40.95),
+        f"{prefix}_LatenessP50": min(max(p50 * 1e3, 0.0), 40.95),
+        f"{prefix}_LatenessP99": min(max(p99 * 1e3, 0.0), 40.95),
+        f"{prefix}_LatenessMax": min(max(loop.max_s * 1e3, 0.0), 40.95),
         f"{prefix}_LateTicks": min(loop.late, 4095),
     }

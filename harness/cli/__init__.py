@@ -18,7 +18,7 @@ from collections.abc import Sequence
 
 from dbc.errors import BenchError
 
-SUBPARSERS = ("scenarios", "perf", "identify", "faults", "fuzz", "nodes", "listen", "busload")
+SUBPARSERS = ("scenarios", "perf", "identify", "faults", "fuzz", "nodes", "listen", "busload", "uds")
 
 
 class _VersionAction(argparse.Action):

@@ -37,6 +37,7 @@ from udsoncan.common.DidCodec import AsciiCodec, DidCodec
 from udsoncan.connections import BaseConnection, PythonIsoTpConnection
 from udsoncan.exceptions import TimeoutException
 
+from ecu.diagnostics import DTC_CODES
 from ecu.udsdata import DIDS, key_for
 from harness.buses.frames import tx_frame
 
@@ -119,6 +120,9 @@ DID_NAMES: dict[str, int] = {
     "friction-ff": 0x0120,
     "landing-band": 0x0121,
 }
+
+
+DTC_NAMES: dict[int, str] = {code: dtc.name for dtc, code in DTC_CODES.items()}
 
 
 def security_key(level: int, seed: bytes, params: Any = None) -> bytes:
