@@ -96,6 +96,7 @@ class IsoTp:
         self._tx_block_left = 0  # CFs left in this block; 0 = no limit
         self._tx_stmin = 0.0
         self._tx_next = 0.0  # earliest time of the next CF
+        self._tx_last = -1.0  # when the last CF went out
         self._tx_deadline = 0.0
         self._tx_first: bytes | None = None
         # counters (for the statistics and the tests)
@@ -173,7 +174,7 @@ class IsoTp:
             self._tx = _Tx.SENDING
             self._tx_block_left = data[1]
             self._tx_stmin = st_min_s(data[2])
-            self._tx_next = now
+            self._tx_next = self._tx_last + self._tx_stmin  # STmin holds across the flow control too
         elif status == FS_WAIT:
             self._tx_deadline = now + self.n_bs_s
         else:  # overflow or invalid: the message is not sent
@@ -234,6 +235,7 @@ class IsoTp:
             self._tx_pos += len(chunk)
             self._tx_sn = (self._tx_sn + 1) & 0x0F
             self._tx_next = now + self._tx_stmin
+            self._tx_last = now
             if self._tx_pos >= len(self._tx_data):
                 self._tx = _Tx.IDLE
             elif self._tx_block_left:
