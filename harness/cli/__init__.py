@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from dbc.errors import BenchError
 from harness import native
 
-SUBPARSERS = ("scenarios", "perf", "identify", "faults", "fuzz", "nodes", "listen", "busload")
+SUBPARSERS = ("scenarios", "perf", "identify", "faults", "fuzz", "nodes", "listen", "busload", "uds")
 
 
 class _VersionAction(argparse.Action):

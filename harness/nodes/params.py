@@ -46,10 +46,10 @@ from typing import Any, TypeVar
 import tomli_w
 
 from dbc.errors import ConfigError
-from dbc.native import source_path
 from ecu.app import EcuConfig
 from ecu.registry import CONTROLLER_PARAMS, DEFAULT_CONTROLLER
 from emulator.unit import Unit
+from harness.native import source_path
 from harness.nodes.param_schema import ACTUATORS, CHOICES, RANGES, Model, Spread
 
 __all__ = [
@@ -77,7 +77,7 @@ def field_types(cls: type) -> dict[str, Any]:
     """The annotated type of each field of ``cls``, read from its module's source.
 
     ``typing.get_type_hints`` is not enough: a class compiled by mypyc (the
-    hot-path build, :mod:`dbc.native`) reports ``X | None`` as ``type``.
+    hot-path build, ``tools/build_native.py``) reports ``X | None`` as ``type``.
     """
     cached = _HINTS.get(cls)
     if cached is not None:
