@@ -50,7 +50,7 @@ def test_database_is_the_whole_catalogue() -> None:
         "HIL_FaultInject",
         "HIL_Truth",
     } <= names
-    assert {n.name for n in db.nodes} == {"ECU", "ACT", "ENG", "HIL"}
+    assert {n.name for n in db.nodes} == {"ECU", "ACT", "ENG", "HIL", "TESTER"}
     for m in db.messages:
         assert not m.is_extended_frame and m.frame_id < 0x800 and m.length <= 8
     assert db.get_message_by_name("WG_Command").cycle_time == 1

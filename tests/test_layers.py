@@ -164,8 +164,9 @@ def test_every_harness_module_is_in_a_layer() -> None:
 
 
 def test_harness_top_level_stays_small_and_modules_short() -> None:
-    entries = [p.name for p in (ROOT / "harness").iterdir() if not p.name.startswith((".", "__pycache__"))]
-    assert len(entries) <= 12, sorted(entries)
+    skip = {"__init__.py", "__pycache__", "py.typed"}
+    entries = [p.name for p in (ROOT / "harness").iterdir() if p.name not in skip and not p.name.startswith(".")]
+    assert len(entries) <= 11, sorted(entries)
     long = {str(p.relative_to(ROOT)): n for p in MODULES.values() if (n := len(p.read_text().splitlines())) > 420}
     assert long == {}
 

@@ -18,8 +18,9 @@ from emulator import step as emulator_step
 from harness.nodes import vehicle, wiring
 
 DB = cantools.database.load_file(str(DBC_PATH))
-# which node of the bench plays which DBC node (the engine is emulated with the actuator)
-PLAYS = {"ECU": "ecu", "ACT": "emulator", "ENG": "emulator", "HIL": "vehicle"}
+# which node of the bench plays which DBC node (the engine is emulated with the actuator; the diagnostic
+# tester is whatever tool a user brings, udsoncan in harness.nodes.tester: not a step of the bench)
+PLAYS = {"ECU": "ecu", "ACT": "emulator", "ENG": "emulator", "HIL": "vehicle", "TESTER": "tester"}
 STEPS = {"ecu": ecu_step.EcuStep, "emulator": emulator_step.EmulatorStep, "vehicle": vehicle.VehicleStep}
 
 
@@ -35,7 +36,7 @@ def test_the_wiring_has_every_step_and_each_its_settings() -> None:
 def test_each_message_is_sent_by_the_node_the_dbc_names(message: str) -> None:
     msg = DB.get_message_by_name(message)
     senders = {name for name, cls in STEPS.items() if message in cls.tx}
-    assert senders == {PLAYS[s] for s in msg.senders}, (message, msg.senders)
+    assert senders == {PLAYS[s] for s in msg.senders} - {"tester"}, (message, msg.senders)
 
 
 @pytest.mark.parametrize("name", list(STEPS))
@@ -58,7 +59,7 @@ def _signals(message: str) -> set[str]:
     ids=["ecu", "emulator"],
 )
 def test_input_mappings_name_received_signals(inputs: dict, rx: tuple[str, ...]) -> None:
-    assert set(inputs) == set(rx)
+    assert set(inputs) == {m for m in rx if not m.startswith("UDS_")}  # diagnostic frames are raw ISO-TP
     for message, signals in inputs.items():
         assert set(signals) <= _signals(message), message
 
