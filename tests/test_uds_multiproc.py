@@ -60,6 +60,10 @@ def test_udsoncan_client_across_processes_with_a_10_hz_tester(ecu: Procs, bus_sp
                     break
                 except TimeoutException:
                     assert time.monotonic() < deadline, ecu.output("ecu")
+            # the answers to the TesterPresents that timed out while the ECU started may still be on their
+            # way: let them arrive and drop them, or the next request would read one as its response
+            time.sleep(1.0)
+            client.conn.empty_rxqueue()
             ids = client.read_data_by_identifier([0xF188, 0xF1A0]).service_data.values
             assert ids[0xF188] == "WGBECU01" and ids[0xF1A0].startswith("EOL-")
             assert nrc(lambda: client.write_data_by_identifier(0x0120, 2.0)) == 0x7F
