@@ -22,7 +22,12 @@ ROOT = Path(__file__).resolve().parent.parent
 
 # one run in a tree: its bench, its loader, its in-process interface, whatever its layout
 _RUN = r"""
-import importlib, sys, time
+import importlib, os, sys, time
+if os.path.exists("harness/native.py"):  # an explicit loader, first ...
+    from harness import native
+    native.activate()
+else:
+    import dbc  # ... or the older one, activated on importing dbc
 import can.interfaces
 for mod in ("harness.buses.simbus", "harness.simbus"):  # the in-process interface, where this tree keeps it
     try:
@@ -31,11 +36,6 @@ for mod in ("harness.buses.simbus", "harness.simbus"):  # the in-process interfa
         continue
     can.interfaces.BACKENDS["wgsim"] = (mod, "SimBus")
     break
-try:
-    from harness import native  # an explicit loader ...
-    native.activate()
-except ImportError:
-    import dbc  # ... or the older one, activated on import
 perf = None
 for mod in ("harness.perf.sim", "harness.perf"):
     try:
@@ -44,10 +44,8 @@ for mod in ("harness.perf.sim", "harness.perf"):
     except ImportError:
         continue
 wall, frames = perf.sim_run(float(sys.argv[1]))
-try:
-    status = native.status()
-except NameError:
-    status = importlib.import_module("dbc.native").status()
+loader = "harness.native" if os.path.exists("harness/native.py") else "dbc.native"
+status = importlib.import_module(loader).status()
 print(wall, frames, status.split(":")[0])
 """
 

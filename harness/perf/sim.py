@@ -6,13 +6,15 @@ import statistics
 import time
 
 from dbc.codec import default_codec
+from ecu.app import EcuApp, EcuConfig
 from harness import native
 from harness.sim import SimBench, run_in_sim_time
 
 
 def sim_run(seconds: float, interface: str = "wgsim") -> tuple[float, int]:
     """Run the simulated-time bench for ``seconds`` of bench time; (wall s, frames sent)."""
-    default_codec()  # load the DBC outside the timed part
+    default_codec()  # load the DBC outside the timed part ...
+    EcuApp(EcuConfig())  # ... and the controller design's imports (scipy, loaded on first use)
 
     async def main() -> int:
         async with SimBench(seed=1, start_pct=80.0, keep_frames=False, interface=interface) as bench:
