@@ -27,11 +27,8 @@ import can
 
 from dbc.codec import Codec
 from dbc.step import Step
-from ecu.app import EcuConfig
 from ecu.step import EcuStep
-from emulator.engine import Engine
 from emulator.step import EmulatorStep
-from emulator.unit import Unit
 from harness.nodes.vehicle import VehicleStep
 from harness.runtime.clock import Clock
 from harness.runtime.drive import Node
@@ -53,36 +50,10 @@ SIM_PHASE_S = {"emulator": 0.0, "ecu": 0.0, "vehicle": 0.0005}
 Tap = Callable[[can.Message], None]
 
 
-def emulator_step(
-    codec: Codec,
-    unit: Unit,
-    *,
-    actuator: str = "electric",
-    noise_seed: int = 0,
-    theta0: float | None = None,
-    engine: Engine | None = None,
-    fault_injection: bool = False,
-) -> EmulatorStep:
-    """The emulator's step for ``unit``."""
-    return EmulatorStep(
-        codec,
-        unit,
-        actuator=actuator,
-        noise_seed=noise_seed,
-        theta0=theta0,
-        engine=engine,
-        fault_injection=fault_injection,
-    )
-
-
-def ecu_step(codec: Codec, config: EcuConfig | None = None) -> EcuStep:
-    """The ECU's step with ``config``."""
-    return EcuStep(codec, config)
-
-
-def vehicle_step(codec: Codec) -> VehicleStep:
-    """The vehicle side's step."""
-    return VehicleStep(codec)
+# the steps' constructors, by node name
+emulator_step = EmulatorStep
+ecu_step = EcuStep
+vehicle_step = VehicleStep
 
 
 def port_for(
