@@ -18,6 +18,8 @@ import pytest
 from udsoncan.client import Client
 from udsoncan.exceptions import NegativeResponseException, TimeoutException
 
+from ecu.autofind import LearnState
+from emulator.unit import draw_unit
 from harness.buses import factory as buses
 from harness.nodes.tester import bus_connection, client_config
 from harness.realtime.procs import wgbench_argv
@@ -73,6 +75,27 @@ def test_udsoncan_client_across_processes_with_a_10_hz_tester(ecu: Procs, bus_sp
             client.unlock_security_access(1)
             client.write_data_by_identifier(0x0120, 1.75)
             assert client.read_data_by_identifier(0x0120).service_data.values[0x0120] == pytest.approx(1.75)
+            # the end-stop auto-find as a routine: 0x78 pending while it runs, then the learned stops.  A loaded
+            # host's scheduling gap can still put the ECU into a safe state (the E2E window of the feedback),
+            # where the find is refused (0x22) or ends FAILED: clear the DTCs and try again, within a bound
+            attempts, record, deadline = 0, b"", time.monotonic() + 60.0
+            while time.monotonic() < deadline:
+                attempts += 1
+                client.clear_dtc(0xFFFFFF)
+                time.sleep(0.1)
+                refused = nrc(lambda: client.start_routine(0xFF00))
+                if refused is None:
+                    record = client.get_routine_result(0xFF00).service_data.routine_status_record
+                    if record[0] == int(LearnState.DONE):
+                        break
+                time.sleep(0.5)
+            assert record[:1] == bytes([int(LearnState.DONE)]), f"no successful find in {attempts} attempts"
+            print(f"\nauto-find routine across processes: done after {attempts} attempt(s)")
+            v_closed, v_open = int.from_bytes(record[1:3], "big") * 1e-4, int.from_bytes(record[3:5], "big") * 1e-4
+            unit_closed, unit_open = draw_unit(SEED).stop_voltages()
+            assert v_closed == pytest.approx(unit_closed, abs=0.02) and v_open == pytest.approx(unit_open, abs=0.02)
+            assert client.get_routine_result(0xFF00).service_data.routine_status_record == record
+            client.clear_dtc(0xFFFFFF)
             client.change_session(1)
             dtcs = client.get_dtc_by_status_mask(0xFF).service_data.dtcs  # no demand, no faults: maybe none
             assert all(0 <= d.status.get_byte_as_int() <= 0xFF for d in dtcs)
