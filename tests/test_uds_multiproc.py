@@ -18,7 +18,10 @@ import pytest
 from udsoncan.client import Client
 from udsoncan.exceptions import NegativeResponseException, TimeoutException
 
+from dbc.codec import default_codec
 from ecu.autofind import LearnState
+from ecu.diagnostics import DTC_CODES, DtcId
+from emulator.faults import FaultId
 from emulator.unit import draw_unit
 from harness.buses import factory as buses
 from harness.nodes.tester import bus_connection, client_config
@@ -36,7 +39,7 @@ def bus_spec(loopback_multicast: None) -> str:
 @pytest.fixture
 def ecu(tmp_path: Path, bus_spec: str) -> Iterator[Procs]:
     procs = Procs(tmp_path)
-    procs.start("emulator", "emulator", "--bus", bus_spec, "--seed", str(SEED))
+    procs.start("emulator", "emulator", "--bus", bus_spec, "--seed", str(SEED), "--fault-injection")
     procs.start("ecu", "ecu", "--bus", bus_spec, "--seed", str(SEED))
     yield procs
     procs.stop_all()
@@ -95,6 +98,34 @@ def test_udsoncan_client_across_processes_with_a_10_hz_tester(ecu: Procs, bus_sp
             unit_closed, unit_open = draw_unit(SEED).stop_voltages()
             assert v_closed == pytest.approx(unit_closed, abs=0.02) and v_open == pytest.approx(unit_open, abs=0.02)
             assert client.get_routine_result(0xFF00).service_data.routine_status_record == record
+            client.clear_dtc(0xFFFFFF)
+            # the fault matrix's sensor open, injected by a HIL_FaultInject frame (E2E-protected, the only sender)
+            codec = default_codec()
+            fid, data = codec.encode(
+                "HIL_FaultInject",
+                {
+                    "Fault_Action": 1,
+                    "Fault_Id": int(FaultId.SENSOR_OPEN),
+                    "Fault_Mode": 0,
+                    "Fault_Param": 0.0,
+                    "Fault_Duration": 0,
+                },
+                0,
+            )
+            bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+            low = DTC_CODES[DtcId.SENSOR_RANGE_LOW]
+            deadline = time.monotonic() + 10.0
+            while True:
+                statuses = {
+                    d.id: d.status.get_byte_as_int() for d in client.get_dtc_by_status_mask(0xFF).service_data.dtcs
+                }
+                if statuses.get(low, 0) & 0x08 or time.monotonic() > deadline:
+                    break
+                time.sleep(0.1)
+            assert statuses.get(low, 0) & 0x09 == 0x09, statuses  # test failed and confirmed
+            snap = client.get_dtc_snapshot_by_dtc_number(low, record_number=1).service_data.dtcs[0]
+            frozen = {s.did: s.data for s in snap.snapshots}
+            assert 0.0 <= frozen[0x0113] < 0.1  # the sensor voltage when it was confirmed: open circuit
             client.clear_dtc(0xFFFFFF)
             client.change_session(1)
             dtcs = client.get_dtc_by_status_mask(0xFF).service_data.dtcs  # no demand, no faults: maybe none
