@@ -8,6 +8,8 @@ Conventions (stated because every tool differs):
   stays inside a band of +-2 % of the step size around the demand;
 * steady-state error: mean |demand - response| over the last ``tail_s``
   seconds of the window, in % position;
+* first reach: from the step until the response first reaches (or passes)
+  the demand (the paper's "reaches the set reference the first time");
 * IAE: integral of |demand - response| dt over the window (trapezoidal).
 """
 
@@ -33,14 +35,11 @@ class StepMetrics:
     settling_time_s: float
     steady_state_error_pct: float
     iae: float
+    first_reach_s: float = math.inf  # inf: never reached
 
     def meets(self, spec: StepSpec) -> bool:
         """Whether these metrics satisfy ``spec``."""
-        return (
-            self.overshoot_pct <= spec.overshoot_pct
-            and self.settling_time_s <= spec.settling_s
-            and self.steady_state_error_pct <= spec.steady_state_error_pct
-        )
+        return all(lo <= value <= hi for _, value, lo, hi in spec.limits(self))
 
 
 @dataclass(frozen=True)
@@ -51,6 +50,18 @@ class StepSpec:
     settling_s: float = 0.3
     steady_state_error_pct: float = 0.5
     band_frac: float = 0.02
+    first_reach_s: float = math.inf  # inf: not bounded
+
+    def limits(self, m: StepMetrics) -> list[tuple[str, float, float, float]]:
+        """(figure, value, lower, upper bound) of each figure this spec bounds, on the metrics ``m``."""
+        rows = [
+            ("overshoot_pct", m.overshoot_pct, -math.inf, self.overshoot_pct),
+            ("settling_s", m.settling_time_s, -math.inf, self.settling_s),
+            ("steady_state_error_pct", m.steady_state_error_pct, -math.inf, self.steady_state_error_pct),
+        ]
+        if math.isfinite(self.first_reach_s):
+            rows.append(("first_reach_s", m.first_reach_s, -math.inf, self.first_reach_s))
+        return rows
 
 
 def step_metrics(
@@ -84,7 +95,8 @@ def step_metrics(
     tail = tt >= tt[-1] - tail_s
     sse = float(np.mean(err[tail]))
     iae = float(np.trapezoid(err, tt))
-    return StepMetrics(start, end, rise, overshoot, settling, sse, iae)
+    first = _first_crossing(tt, frac, 1.0)
+    return StepMetrics(start, end, rise, overshoot, settling, sse, iae, first)
 
 
 def _first_crossing(t: Array, frac: Array, level: float) -> float:
