@@ -27,7 +27,7 @@ def test_run_prints_metrics_and_writes_a_candump_log(tmp_path: Path, capsys: pyt
     assert main(["run", "fig14", "--seed", "2", "--log", str(log)]) == 0
     out = capsys.readouterr().out
     assert "PASS" in out and "FAIL" not in out
-    assert "80.0 ->  25.0" in out
+    assert "79.9 ->  25.0" in out  # from where the valve truly was, not from the previous demand
     frames = list(can.LogReader(str(log)))
     assert len(frames) > 3000
     assert {0x110, 0x120, 0x200, 0x210, 0x300, 0x610} <= {m.arbitration_id for m in frames}

@@ -1,7 +1,7 @@
 """The vacuum wastegate's figures 17-19 as numbers: per lam and for the direction-aware controller.
 
-For each step of a scenario: the time from the step until the true position
-first reaches the demand (the paper's "reaches the set reference the first
+For each step of a scenario (from where the valve truly was at the step): the time from the step until
+the true position first reaches the demand (the paper's "reaches the set reference the first
 time", fig. 17), rise, overshoot and settling time (2 % band, as
 :mod:`harness.analysis.metrics`), and the range of the control signal after the step
 (does it saturate, fig. 17/18).
@@ -11,11 +11,8 @@ time", fig. 17), rise, overshoot and settling time (2 % band, as
 
 from __future__ import annotations
 
-import math
 import sys
 from dataclasses import dataclass
-
-import numpy as np
 
 from harness.experiments.scenarios import VACUUM_LAMBDAS, ScenarioResult, run_scenario
 
@@ -32,6 +29,7 @@ class StepFigures:
     settling_s: float
     duty_min_pct: float
     duty_max_pct: float
+    steady_state_error_pct: float = 0.0
 
     @property
     def saturated(self) -> bool:
@@ -42,29 +40,24 @@ class StepFigures:
 def figures(result: ScenarioResult) -> list[StepFigures]:
     """Per-step figures of a finished run (times relative to each step)."""
     trace, scn = result.trace, result.scenario
-    t, y = trace.signal("Truth_Position")
     t_u, u = trace.signal("Command_Duty")
-    t0 = float(trace.frames[0][0]) if trace.frames else 0.0  # the bench's start: its first frame
     out = []
     for i, st in enumerate(result.steps):
         m = st.metrics
-        t_step = t0 + st.t_s
-        t_end = t0 + (scn.steps[i + 2].t_s if i + 2 < len(scn.steps) else scn.duration_s)
-        win = (t >= t_step) & (t < t_end)
-        frac = (y[win] - m.start_pct) / (m.end_pct - m.start_pct)
-        hit = np.nonzero(frac >= 1.0)[0]
-        first = float(t[win][hit[0]] - t_step) if hit.size else math.inf
+        t_step = result.t0 + st.t_s
+        t_end = result.t0 + (scn.steps[i + 2].t_s if i + 2 < len(scn.steps) else scn.duration_s)
         uw = u[(t_u >= t_step) & (t_u < t_end)]
         out.append(
             StepFigures(
                 m.start_pct,
                 m.end_pct,
-                first,
+                m.first_reach_s,
                 m.rise_time_s,
                 m.overshoot_pct,
                 m.settling_time_s,
                 float(uw.min()),
                 float(uw.max()),
+                m.steady_state_error_pct,
             )
         )
     return out
@@ -83,13 +76,17 @@ def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     seed = int(args[0]) if args else 1
     print(f"vacuum scenarios, unit {seed}; times from each step, overshoot in % of the step")
-    print(f"{'scenario':<12} {'step':>13} {'first [s]':>9} {'rise [s]':>8} {'oversh.':>8} {'settle':>7}  duty range")
+    print(
+        f"{'scenario':<12} {'step':>13} {'first [s]':>9} {'rise [s]':>8} {'oversh.':>8} {'settle':>7} {'ss err':>7}"
+        "  duty range"
+    )
     for name in names():
         for f in figures(run_scenario(name, seed=seed)):
             sat = "  saturates" if f.saturated else ""
             print(
                 f"{name:<12} {f.start_pct:5.1f} -> {f.end_pct:5.1f} {f.first_reach_s:9.3f} {f.rise_s:8.3f}"
-                f" {f.overshoot_pct:7.1f}% {f.settling_s:7.3f}  {f.duty_min_pct:5.1f}..{f.duty_max_pct:5.1f}{sat}"
+                f" {f.overshoot_pct:7.1f}% {f.settling_s:7.3f} {f.steady_state_error_pct:6.2f}%"
+                f"  {f.duty_min_pct:5.1f}..{f.duty_max_pct:5.1f}{sat}"
             )
     return 0
 
