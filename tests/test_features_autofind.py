@@ -1,7 +1,8 @@
 """Auto-find of the end stops on the bench (eq. 14, fig. 11): start-up, on request, and failing.
 
-Figures: ``.venv/bin/pytest -q -s tests/test_features_autofind.py`` prints per unit the
-learned stops' error in % of travel and the time the find took.
+Figures: ``wgbench run fig11 --seed N`` prints and judges the learned stops' error in % of
+travel against the unit's true stop voltages, and the time the find took; the tests assert
+through that judge.
 """
 
 from __future__ import annotations
@@ -9,14 +10,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ecu.app import Mode
+from ecu.app import Calibration, Mode
 from ecu.autofind import LearnState
 from emulator.unit import draw_unit
-from harness.experiments.scenarios import run_scenario
+from harness.experiments.scenarios import AUTOFIND_ACCURACY_PCT, AUTOFIND_TIME_S, run_scenario
 from harness.sim import SimBench
 
 SEEDS = (1, 2, 3, 4, 5, 6)
-ACCURACY_PCT = 0.5  # of travel
+ACCURACY_PCT = AUTOFIND_ACCURACY_PCT  # of travel
 PAPER_TIME_S = 6.5  # fig. 11: the lower stop found after about 6.5 s
 
 
@@ -32,26 +33,36 @@ def test_startup_autofind_learns_both_stops_of_each_unit(seed: int) -> None:
     _, state = result.trace.signal("Learn_State")
     _, v_closed = result.trace.signal("Learn_StopVoltageClosed")
     _, v_open = result.trace.signal("Learn_StopVoltageOpen")
-    _, duration = result.trace.signal("Learn_Duration")
     _, learned = result.trace.signal("Status_StopsLearned")
-    unit = draw_unit(seed)
-    err_closed, err_open = _errors_pct(unit.stop_voltages(), v_closed[-1], v_open[-1])
-    print(f"unit {seed}: stops {err_closed:+.3f} / {err_open:+.3f} % of travel, found in {duration[-1]:.2f} s")
+    # the judge's figures: the learned stops against this unit's truth (the harness drew the unit)
+    assert result.unit == draw_unit(seed)
+    err_closed, err_open = result.figure("stop_closed_error_pct"), result.figure("stop_open_error_pct")
+    assert (err_closed, err_open) == _errors_pct(draw_unit(seed).stop_voltages(), v_closed[-1], v_open[-1])
+    duration = result.figure("learning_time_s")
+    print(f"unit {seed}: stops {err_closed:+.3f} / {err_open:+.3f} % of travel, found in {duration:.2f} s")
     # the sweeps in order (from the first sample on), then done; published on the bus
     seen = [int(s) for s in state[np.r_[True, np.diff(state) != 0]]]
     assert seen == [LearnState.SWEEP_CLOSE, LearnState.SWEEP_OPEN, LearnState.DONE]
     assert learned[-1] == 1
     assert abs(err_closed) <= ACCURACY_PCT and abs(err_open) <= ACCURACY_PCT
-    assert 0.5 < duration[-1] <= 4.0 < PAPER_TIME_S  # the aim, well inside the paper's figure
+    assert AUTOFIND_TIME_S[0] < duration <= AUTOFIND_TIME_S[1] < PAPER_TIME_S  # well inside the paper's figure
     # afterwards the controller holds the demand: the fig. 14 spec on the step after the find
-    assert result.t0 == pytest.approx(duration[-1], abs=0.05)
-    assert result.passed, result.steps[0].metrics
+    assert result.t0 == pytest.approx(duration, abs=0.05)
+    assert result.passed, result.checks
+    assert len(result.verdicts("PASS")) == len(result.checks) == 7  # 3 step rows and 4 figures
 
 
-def test_the_spread_gives_the_find_something_to_find() -> None:
-    """Without learning, the drawing's stop voltages would be off by more than the accuracy asked."""
-    worst = [max(abs(e) for e in _errors_pct(draw_unit(s).stop_voltages(), 0.5, 4.5)) for s in SEEDS]
-    assert sum(w > 2 * ACCURACY_PCT for w in worst) >= 4
+@pytest.mark.parametrize("seed", [2, 4, 6])  # units 1, 3 and 5 are drawn closer to nominal: 0.7-1.9 %
+def test_the_find_learns_what_the_nominal_calibration_gets_wrong(seed: int) -> None:
+    """Against the unit's truth: the ECU's nominal calibration errs by more than twice the accuracy asked,
+    the learned stops are within it, and the ECU ends up with the learned ones."""
+    truth = draw_unit(seed).stop_voltages()
+    nominal = Calibration()
+    worst_nominal = max(abs(e) for e in _errors_pct(truth, nominal.v_closed, nominal.v_open))
+    result = run_scenario("fig11", seed=seed)
+    worst_learned = max(abs(result.figure(n)) for n in ("stop_closed_error_pct", "stop_open_error_pct"))
+    assert worst_nominal > 2 * ACCURACY_PCT
+    assert worst_learned <= ACCURACY_PCT < worst_nominal / 2
 
 
 def test_impact_speed_of_the_find_is_that_of_a_slow_creep() -> None:

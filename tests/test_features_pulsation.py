@@ -4,7 +4,8 @@ retuning from ENG_Status, and the fallbacks.
 Ripple method: Command_Duty (one WG_Command per 1 ms) over a steady window after the step has
 settled (1.0-2.5 s after it), Welch spectrum with 0.5 s Hann segments, power within +-4 Hz of
 the pulsation frequency n_v N_e / 60 (:func:`harness.analysis.metrics.ripple_rms`).  Figures:
-``.venv/bin/pytest -q -s tests/test_features_pulsation.py``.
+``wgbench run pulsation2400`` prints and judges the ripple with the filter and its reduction in dB
+against the same unit with the filter off (the scenario's reference run); the tests assert through it.
 """
 
 from __future__ import annotations
@@ -32,9 +33,13 @@ def _ripple(result: ScenarioResult, rpm: float) -> float:
 @pytest.mark.parametrize("seed", [1, 2])
 def test_filter_cuts_the_pwm_ripple_by_10_db_and_keeps_the_fig14_spec(rpm: float, seed: int) -> None:
     on = run_scenario(f"pulsation{int(rpm)}", seed=seed)
-    off = run_scenario(f"pulsation{int(rpm)}-off", seed=seed)
-    r_on, r_off = _ripple(on, rpm), _ripple(off, rpm)
-    db = 20.0 * math.log10(r_off / r_on)
+    assert on.passed, on.checks
+    off = on.reference
+    assert off is not None and off.scenario.name == f"pulsation{int(rpm)}-off" and off.passed, off
+    r_on, r_off = on.figure("ripple_pct"), on.figure("ripple_off_pct")
+    db = on.figure("ripple_reduction_db")
+    assert (r_on, r_off) == (_ripple(on, rpm), _ripple(off, rpm))
+    assert db == pytest.approx(20.0 * math.log10(r_off / r_on))
     m = on.steps[0].metrics
     print(
         f"{int(rpm)} rpm unit {seed}: ripple {r_off:.2f} -> {r_on:.2f} % PWM rms ({db:.1f} dB);"

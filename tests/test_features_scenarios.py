@@ -3,6 +3,7 @@ and plots in the paper's layout that are really drawn."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -50,8 +51,19 @@ def test_the_feature_scenarios_are_registered() -> None:
 def test_wgbench_runs_a_feature_scenario_and_plots_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     png = tmp_path / "fig13.png"
     assert main(["run", "fig13", "--plot", str(png)]) == 0
-    assert "fig13" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "fig13" in out
+    # it prints and judges its own figures: impact speed, the PWM band while landing, the seal force
+    for figure in ("impact_speed_pct_s", "landing_pwm_min_pct", "landing_pwm_max_pct", "seal_force_n"):
+        assert re.search(rf"^{figure} .* PASS$", out, re.MULTILINE), figure
+    assert "verdict: PASS (6 PASS)" in out
     assert png.stat().st_size > 20_000
+
+
+@pytest.mark.parametrize("name", FEATURE_SCENARIOS)
+def test_every_feature_scenario_judges_figures_of_its_own_and_passes(name: str) -> None:
+    result = run_scenario(name, seed=1)
+    assert result.figures and result.passed, result.checks
 
 
 @pytest.mark.parametrize("name", ["fig11", "fig13"])

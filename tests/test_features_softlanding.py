@@ -1,7 +1,8 @@
 """Soft-landing and tightening on the bench (fig. 13): impact speed, the 40-60 % band, the seal.
 
-Figures: ``.venv/bin/pytest -q -s tests/test_features_softlanding.py`` prints the impact
-speeds with and without soft-landing and the seal force with and without tightening.
+Figures: ``wgbench run fig13`` (``fig13-nosl``, ``fig13-notight``) prints and judges the impact
+speed at the seat, the PWM band while landing and the seal force; the tests assert through that
+judge, and sample the ECU itself where the bus cannot tell (is soft-landing acting?).
 """
 
 from __future__ import annotations
@@ -15,30 +16,25 @@ from ecu.app import EcuConfig
 from ecu.electric import ElectricControllerParams
 from ecu.softlanding import SeatPhase
 from emulator.electric import ElectricParams
-from harness.experiments.scenarios import ScenarioResult, run_scenario
+from harness.experiments.scenarios import SOFT_LANDING_BAND, ScenarioResult, run_scenario
 from harness.sim import SimBench
 
 SEEDS = (1, 2, 3)
 SEAL_N = ElectricParams().seal_threshold_n
-DUTY_BAND = (40.0, 60.0)  # the paper's soft-landing band
-
-
-def _closed_stop_impact(result: ScenarioResult) -> float:
-    """Speed of the first contact with the closed stop after the closed demand, %/s."""
-    t, at_stop = result.trace.signal("Truth_AtStop")
-    ti, impact = result.trace.signal("TruthAux_ImpactSpeed")
-    hit = t[(at_stop == 2) & (t > result.t0 + 0.5)]
-    assert hit.size, "the valve never reached its seat"
-    return float(impact[(ti >= hit[0]) & (ti < hit[0] + 0.05)].max())
+DUTY_BAND = SOFT_LANDING_BAND  # the paper's soft-landing band
 
 
 @pytest.mark.parametrize("seed", SEEDS)
 def test_soft_landing_cuts_the_impact_speed_of_a_full_travel_close(seed: int) -> None:
-    with_sl = _closed_stop_impact(run_scenario("fig13", seed=seed))
-    without = _closed_stop_impact(run_scenario("fig13-nosl", seed=seed))
+    soft, hard = run_scenario("fig13", seed=seed), run_scenario("fig13-nosl", seed=seed)
+    assert soft.passed and hard.passed, (soft.checks, hard.checks)
+    with_sl, without = soft.figure("impact_speed_pct_s"), hard.figure("impact_speed_pct_s")
     print(f"unit {seed}: impact {with_sl:.0f} %/s with soft-landing, {without:.0f} %/s without")
     assert without >= 5.0 * with_sl
     assert with_sl <= 60.0
+    # and the PWM stayed in the band from the approach's end to the seat, for at least 30 ms
+    assert DUTY_BAND[0] <= soft.figure("landing_pwm_min_pct") <= soft.figure("landing_pwm_max_pct") <= DUTY_BAND[1]
+    assert soft.figure("landing_time_s") >= 0.03
 
 
 @pytest.mark.asyncio
@@ -71,13 +67,14 @@ def _settled(result: ScenarioResult, signal: str) -> float:
 def test_tightening_seals_and_without_it_the_valve_does_not(seed: int) -> None:
     tight = run_scenario("fig13", seed=seed)
     loose = run_scenario("fig13-notight", seed=seed)
-    seal_t, seal_l = _settled(tight, "TruthAux_SealForce"), _settled(loose, "TruthAux_SealForce")
+    assert tight.passed and loose.passed, (tight.checks, loose.checks)
+    seal_t, seal_l = tight.figure("seal_force_n"), loose.figure("seal_force_n")
     duty_t, duty_l = _settled(tight, "Command_Duty"), _settled(loose, "Command_Duty")
     print(
         f"unit {seed}: seal {seal_t:.0f} N at {duty_t:.2f} % with tightening, {seal_l:.0f} N at {duty_l:.2f} % without"
     )
-    assert seal_t > SEAL_N and _settled(tight, "TruthAux_Sealed") == 1.0
-    assert seal_l < SEAL_N and _settled(loose, "TruthAux_Sealed") == 0.0
+    assert seal_t > SEAL_N and tight.figure("sealed") == 1.0
+    assert seal_l < SEAL_N and loose.figure("sealed") == 0.0
     # tightening closes harder than holding: the PWM further from idle (below 50 % closes)
     assert duty_l - duty_t >= 3.0
 
