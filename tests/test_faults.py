@@ -3,15 +3,20 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from ecu.diagnostics import CONFIRMED, DtcId
+from ecu.app import EcuConfig
+from ecu.diagnostics import CONFIRMED, DiagnosticLimits, DtcId
 from ecu.monitors import Reaction
 from emulator.faults import FaultId
+from emulator.sensor import g
 from harness.experiments.faultmatrix import CASES, FaultCase, run_case
 from harness.sim import SimBench
+
+SENSOR_RANGE = (DtcId.SENSOR_RANGE_LOW, DtcId.SENSOR_RANGE_HIGH)
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
@@ -20,6 +25,10 @@ def test_fault_matrix(case: FaultCase) -> None:
     assert r.passed, r.checks
     if case.expected is not None:
         assert math.isfinite(r.detected_s) and r.detected_s >= r.injected_s
+        assert case.min_s - 1e-6 <= r.latency_s <= case.bound_s + 0.001
+    if case.expected in SENSOR_RANGE:
+        # confirmed on the 10th out-of-range sample, not before: 9 ms at least, 20 ms at most
+        assert 0.009 - 1e-6 <= r.latency_s <= 0.020
     if case.reaction in (Reaction.DRIVE_OPEN, Reaction.DEENERGISE) and case.can_open:
         assert math.isfinite(r.open_s)  # the valve did reach >= 95 % open
 
@@ -107,8 +116,13 @@ async def test_babbling_node_at_full_bus_rate_is_counted_and_control_goes_on() -
         assert all(len(b._queue) < 120 for b in bench._buses)  # type: ignore[attr-defined]
         assert grown < 200_000  # bytes over 2 s and 8000 flood frames: nothing piles up
         assert not bench.ecu.app.monitors.any_active
-        # still controlling: the last step (to 30 %) was followed
-        assert abs(bench.ecu.app.position_pct - 30.0) < 1.0
+        # still controlling: the last step (to 30 %) was followed by the valve itself (the emulator's truth,
+        # what HIL_Truth carries; this bench keeps no frames), held for 0.2 s more of flooding
+        truth = []
+        for _ in range(20):
+            await bench.run_for(0.01)
+            truth.append(bench.emulator.actuator.position_pct)
+        assert max(abs(p - 30.0) for p in truth) < 1.0
 
 
 @pytest.mark.asyncio
@@ -134,3 +148,32 @@ async def test_the_actuator_de_energises_itself_when_commands_stop() -> None:
         assert set(applied) == {50.0}  # de-energised: no drive
         _, y = bench.trace.window("Truth_Position", bench.now - 0.1, bench.now)
         assert y.max() < 5.0  # the return spring and the exhaust force opened it
+
+
+@pytest.mark.parametrize(("debounce", "failed"), [(3, "not before debounce"), (30, "within bound")])
+def test_the_fault_bounds_fail_a_debounce_too_short_or_too_long(debounce: int, failed: str) -> None:
+    """A sensor short confirmed after 3 samples is too early, after 30 too late: both fail the matrix."""
+    case = next(c for c in CASES if c.fault is FaultId.SENSOR_SHORT_GND)
+    cfg = EcuConfig(limits=replace(DiagnosticLimits(), sensor_debounce=debounce))
+    r = run_case(case, seed=1, ecu_config=cfg)
+    assert not r.passed and [k for k, ok in r.checks.items() if not ok] == [failed]
+
+
+@pytest.mark.asyncio
+async def test_a_fractional_fault_parameter_reaches_the_emulator_exactly() -> None:
+    """HIL_FaultInject's Fault_Param (0.01 per bit): a 0.37 V sensor offset is applied as 0.37 V, so a
+    x10 scale error in the DBC (3.7 V or 0.037 V) cannot pass."""
+    async with SimBench(seed=1, start_pct=50.0, fault_injection=True) as bench:
+        bench.demand(50.0)
+        await bench.run_for(0.3)
+        bench.vehicle.inject(int(FaultId.SENSOR_OFFSET), param=0.37)
+        await bench.run_for(0.2)
+        active = bench.emulator.faults.active[FaultId.SENSOR_OFFSET]
+        assert active.param == pytest.approx(0.37, abs=1e-9)
+        _, sent = bench.trace.signal("Fault_Param")
+        assert sent.tolist() == pytest.approx([0.37], abs=1e-9)
+        # and the voltage on WG_Feedback is the truth's plus exactly that (noise 1.5 mV, ADC step 1.2 mV)
+        t_v, volts = bench.trace.window("Feedback_SensorVoltage", bench.now - 0.1, bench.now)
+        t_y, y = bench.trace.signal("Truth_Position")
+        truth_v = np.array([g(float(p), bench.unit.sensor) for p in np.interp(t_v, t_y, y)])
+        assert float(np.mean(volts - truth_v)) == pytest.approx(0.37, abs=0.005)

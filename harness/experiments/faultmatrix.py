@@ -19,16 +19,23 @@ safe state within their timeout plus 3 frame periods; mechanical faults
 confirmed within their debounce plus 10 control periods; and a valve that
 can still move at least 95 % open within the travel time after the safe
 state (driven open; de-energised, the return spring's travel time).
+
+Lower bounds as well (:attr:`FaultCase.min_s`): a monitor confirms on its
+n-th sample, so a DTC before n - 1 periods is a debounce cut short (sensor
+range: 10 samples, at least 9 ms; plausibility 300 samples; a lost engine
+speed its timeout less one ENG_Status period; a broken WG_Feedback at the
+earliest when the next one is due, 2 ms).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from ecu.app import EcuConfig
 from ecu.diagnostics import DiagnosticLimits, DtcId
 from ecu.monitors import Reaction
 from emulator.faults import FaultId, FaultMode
@@ -48,6 +55,14 @@ ENGINE_S = LIMITS.engine_timeout_s + 3 * 0.010  # ENG_Status: 10 ms frames
 ACTUATOR_FLAG_S = 10 * PERIOD_S + TEN_PERIODS_S  # driver flags are debounced 10 samples
 PLAUSIBILITY_S = LIMITS.plausibility_samples * PERIOD_S + TEN_PERIODS_S
 VACUUM_PLAUSIBILITY_S = LIMITS.plausibility_samples_vacuum * PERIOD_S + TEN_PERIODS_S
+# lower bounds: a monitor confirms on its n-th sample, not before; the first may fall up to a period
+# after the injection, so n - 1 periods (a debounce of 10 samples: at least 9 ms)
+ELECTRICAL_MIN_S = (LIMITS.sensor_debounce - 1) * PERIOD_S
+FEEDBACK_MIN_S = 2 * PERIOD_S  # a missing or broken WG_Feedback is seen at the earliest when the next is due
+ENGINE_MIN_S = LIMITS.engine_timeout_s - 0.010  # the timeout, less one ENG_Status period
+ACTUATOR_FLAG_MIN_S = 9 * PERIOD_S  # driver flags are debounced 10 samples
+PLAUSIBILITY_MIN_S = (LIMITS.plausibility_samples - 1) * PERIOD_S
+VACUUM_PLAUSIBILITY_MIN_S = (LIMITS.plausibility_samples_vacuum - 1) * PERIOD_S - 0.010  # start: one status period
 
 
 @dataclass(frozen=True)
@@ -69,6 +84,7 @@ class FaultCase:
     # error first exceeding its plausibility limit (a fault that develops, like a leaking vacuum tank)
     bound_from: str = "inject"
     run_s: float = RUN_AFTER_S  # how long the bench runs after the injection
+    min_s: float = ELECTRICAL_MIN_S  # and not before this: a debounce that is cut short fails too
 
 
 CASES: tuple[FaultCase, ...] = (
@@ -101,6 +117,7 @@ CASES: tuple[FaultCase, ...] = (
         mode=FaultMode.FREEZE,
         step_to_pct=25.0,
         bound_s=PLAUSIBILITY_S,
+        min_s=PLAUSIBILITY_MIN_S,
     ),
     FaultCase(
         "valve jammed",
@@ -111,6 +128,7 @@ CASES: tuple[FaultCase, ...] = (
         step_to_pct=25.0,
         can_open=False,
         bound_s=PLAUSIBILITY_S,
+        min_s=PLAUSIBILITY_MIN_S,
     ),
     FaultCase(
         "motor open circuit",
@@ -119,6 +137,7 @@ CASES: tuple[FaultCase, ...] = (
         DtcId.ACTUATOR_FAULT,
         Reaction.DEENERGISE,
         bound_s=ACTUATOR_FLAG_S,
+        min_s=ACTUATOR_FLAG_MIN_S,
     ),
     FaultCase(
         "over-temperature",
@@ -127,6 +146,7 @@ CASES: tuple[FaultCase, ...] = (
         DtcId.ACTUATOR_OVERTEMP,
         Reaction.DEENERGISE,
         bound_s=ACTUATOR_FLAG_S,
+        min_s=ACTUATOR_FLAG_MIN_S,
     ),
     FaultCase(
         "feedback lost",
@@ -136,6 +156,7 @@ CASES: tuple[FaultCase, ...] = (
         Reaction.DRIVE_OPEN,
         param=1.0,
         bound_s=FEEDBACK_S,
+        min_s=FEEDBACK_MIN_S,
     ),
     FaultCase(
         "feedback replayed",
@@ -144,6 +165,7 @@ CASES: tuple[FaultCase, ...] = (
         DtcId.FEEDBACK_E2E,
         Reaction.DRIVE_OPEN,
         bound_s=FEEDBACK_S,
+        min_s=FEEDBACK_MIN_S,
     ),
     FaultCase(
         "counter frozen",
@@ -153,6 +175,7 @@ CASES: tuple[FaultCase, ...] = (
         Reaction.DRIVE_OPEN,
         mode=FaultMode.FREEZE,
         bound_s=FEEDBACK_S,
+        min_s=FEEDBACK_MIN_S,
     ),
     FaultCase(
         "CRC corrupted",
@@ -162,6 +185,7 @@ CASES: tuple[FaultCase, ...] = (
         Reaction.DRIVE_OPEN,
         mode=FaultMode.RANDOM,
         bound_s=FEEDBACK_S,
+        min_s=FEEDBACK_MIN_S,
     ),
     FaultCase(
         "wrong length",
@@ -171,6 +195,7 @@ CASES: tuple[FaultCase, ...] = (
         Reaction.DRIVE_OPEN,
         param=4.0,
         bound_s=FEEDBACK_S,
+        min_s=FEEDBACK_MIN_S,
     ),
     FaultCase(
         "engine speed lost",
@@ -179,6 +204,7 @@ CASES: tuple[FaultCase, ...] = (
         DtcId.ENGINE_SPEED_LOST,
         Reaction.NONE,
         bound_s=ENGINE_S,
+        min_s=ENGINE_MIN_S,
     ),
     # vacuum wastegate: the valve closes by its spring when vacuum is missing, so a lost vacuum can only be
     # answered by the engine (boost-limit request); an EPC stuck venting holds the valve closed likewise
@@ -193,6 +219,7 @@ CASES: tuple[FaultCase, ...] = (
         can_open=False,
         actuator="vacuum",
         bound_s=VACUUM_PLAUSIBILITY_S,
+        min_s=VACUUM_PLAUSIBILITY_MIN_S,
         bound_from="tracking",
         run_s=5.0,
     ),
@@ -208,6 +235,7 @@ CASES: tuple[FaultCase, ...] = (
         can_open=False,
         actuator="vacuum",
         bound_s=VACUUM_PLAUSIBILITY_S,
+        min_s=VACUUM_PLAUSIBILITY_MIN_S,
         bound_from="tracking",
         run_s=5.0,
     ),
@@ -232,6 +260,7 @@ class FaultResult:
     safe_s: float
     open_s: float
     checks: dict[str, bool]
+    latency_s: float = math.nan  # what the bound judges: from its start to the DTC (or the safe state)
 
     @property
     def passed(self) -> bool:
@@ -284,23 +313,31 @@ def judge(case: FaultCase, trace: Trace, safe_duty_pct: float) -> FaultResult:
         )
         start = _first(t_s, failing, injected) - 0.010
     checks: dict[str, bool] = {"detected": case.expected is None or math.isfinite(detected)}
+    latency = math.nan
     if case.expected is not None:
         # comms faults are judged on the safe state (when there is one), the others on the confirmed DTC;
         # one frame period of slack: the request reaches the emulator half a period after the HIL sent it
         ref = safe if case.family == "comms" and case.reaction is not Reaction.NONE else detected
-        checks["within bound"] = ref - start <= case.bound_s + PERIOD_S
+        latency = ref - start
+        checks["within bound"] = latency <= case.bound_s + PERIOD_S
+        checks["not before debounce"] = latency >= case.min_s - 1e-6  # 1 us: the times are sums of periods
     if case.reaction in (Reaction.DRIVE_OPEN, Reaction.DEENERGISE):
         checks["safe state"] = math.isfinite(safe)
         if case.can_open:
             limit = ELECTRIC_TRAVEL_S if case.reaction is Reaction.DRIVE_OPEN else SPRING_RETURN_S
             checks["valve open"] = opened - safe <= limit
-    return FaultResult(case, injected, detected, safe, opened, checks)
+    return FaultResult(case, injected, detected, safe, opened, checks, latency)
 
 
-async def run_case_async(case: FaultCase, seed: int = 1, record: Path | str | None = None) -> FaultResult:
-    """Run one case on a new bench in the running simulated-time loop (``record``: log every frame there)."""
+async def run_case_async(
+    case: FaultCase, seed: int = 1, record: Path | str | None = None, ecu_config: EcuConfig | None = None
+) -> FaultResult:
+    """Run one case on a new bench in the running simulated-time loop (``record``: log every frame there;
+    ``ecu_config``: the ECU's configuration, its own by default)."""
+    if ecu_config is not None and ecu_config.actuator != case.actuator:
+        ecu_config = replace(ecu_config, actuator=case.actuator)
     async with SimBench(
-        seed=seed, actuator=case.actuator, start_pct=60.0, fault_injection=True, record=record
+        seed=seed, actuator=case.actuator, start_pct=60.0, fault_injection=True, record=record, ecu_config=ecu_config
     ) as bench:
         bench.demand(60.0)
         await bench.run_for(T_INJECT_S)
@@ -311,9 +348,11 @@ async def run_case_async(case: FaultCase, seed: int = 1, record: Path | str | No
         return judge(case, bench.trace, bench.ecu.app.safe_open_duty_pct)
 
 
-def run_case(case: FaultCase, seed: int = 1, record: Path | str | None = None) -> FaultResult:
+def run_case(
+    case: FaultCase, seed: int = 1, record: Path | str | None = None, ecu_config: EcuConfig | None = None
+) -> FaultResult:
     """Run one case to completion in simulated time."""
-    return run_in_sim_time(lambda: run_case_async(case, seed, record))
+    return run_in_sim_time(lambda: run_case_async(case, seed, record, ecu_config))
 
 
 def _ms(t: float, ref: float) -> str:
@@ -324,7 +363,7 @@ def print_matrix(results: list[FaultResult]) -> None:
     """The fault table: times in ms after the injection."""
     head = (
         f"{'fault':<26} {'family':<10} {'inject s':>8} {'detect ms':>9} {'DTC':<22} {'safe ms':>8} "
-        f"{'open ms':>8} {'bound ms':>8}  result"
+        f"{'open ms':>8} {'bound ms':>13}  result"
     )
     print(head)
     print("-" * len(head))
@@ -335,12 +374,14 @@ def print_matrix(results: list[FaultResult]) -> None:
         verdict = "PASS" if r.passed else "FAIL (" + ", ".join(failed) + ")"
         print(
             f"{c.name:<26} {c.family:<10} {r.injected_s:8.3f} {_ms(r.detected_s, r.injected_s):>9} {dtc:<22} "
-            f"{_ms(r.safe_s, r.injected_s):>8} {_ms(r.open_s, r.injected_s):>8} {c.bound_s * 1e3:8.0f}  {verdict}"
+            f"{_ms(r.safe_s, r.injected_s):>8} {_ms(r.open_s, r.injected_s):>8} "
+            f"{f'{c.min_s * 1e3:.0f}..{c.bound_s * 1e3:.0f}':>13}  {verdict}"
         )
     print(
         "bound: electrical and mechanical faults to the confirmed DTC (debounce + 10 control periods; a drift"
         " counted from leaving 0.2..4.8 V, a vacuum loss from the valve failing to follow at full vacuum),"
-        " comms faults to the safe state (timeout + 3 frame periods)"
+        " comms faults to the safe state (timeout + 3 frame periods); and not before the monitor's n-th sample"
+        " (n - 1 periods: sensor range 9 ms)"
     )
     print(
         f"valve >= 95 % open within {ELECTRIC_TRAVEL_S * 1e3:.0f} ms of a driven safe state, "
