@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from ecu.model import continuous_model, zoh
+from emulator.unit import draw_unit
 from harness.experiments.ident import TS, identify, simulate
 
 
@@ -27,8 +28,10 @@ def test_simulate_equals_the_state_space_recursion() -> None:
 def test_identified_model_fits_like_the_papers(seed: int) -> None:
     r = identify(seed)
     assert r.K_motor < 0
-    # effective gain: below the unit's motor gain (20 +- 5 %), friction takes its share of each pulse
-    assert 8.0 < -r.K_motor < 21.0
+    # the unit's own motor gain (drawn 20 +- 5 %; the harness knows it, the identification does not):
+    # within 10 % (measured: 18.27 against 18.01 on unit 1, 18.33 against 19.14 on unit 3)
+    true_k = draw_unit(seed).electric.K_motor
+    assert -r.K_motor == pytest.approx(true_k, rel=0.10)
     # dead time and time constant trade off in the fit; their sum is the lag: 19 ms + 25 ms in the unit
     assert 0.030 < r.L_motor + r.T_motor < 0.060
     # the return spring (3-3.5 % PWM) and friction: the valve is held about 4 % below 50 % with the engine off
