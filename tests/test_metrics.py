@@ -62,3 +62,34 @@ def test_model_fit_eq2() -> None:
     assert 80.0 < model_fit(y, noisy) < 95.0
     with pytest.raises(ConfigError):
         model_fit(np.ones(10), np.ones(10))
+
+
+def test_the_settling_band_is_two_percent_not_five() -> None:
+    """tau = 90 ms: inside 5 % of the step after 3 tau = 0.27 s, inside 2 % only after 3.9 tau = 0.35 s;
+    the fig. 14 spec (0.3 s) fails it, as it would pass it with a 5 % band."""
+    tau = 0.09
+    t = np.arange(0.0, 1.5, 1e-3)
+    y = 80.0 - 55.0 * (1.0 - np.exp(-t / tau))
+    m = step_metrics(t, y, 0.0, 80.0, 25.0, 1.5)
+    assert StepSpec().band_frac == 0.02
+    assert m.settling_time_s == pytest.approx(tau * math.log(50.0), abs=1e-3)
+    assert not m.meets(StepSpec())
+    assert [name for name, value, lo, hi in StepSpec().limits(m) if not lo <= value <= hi] == ["settling_s"]
+    m5 = step_metrics(t, y, 0.0, 80.0, 25.0, 1.5, band_frac=0.05)
+    assert m5.settling_time_s == pytest.approx(tau * math.log(20.0), abs=1e-3)
+    assert m5.meets(StepSpec(band_frac=0.05))
+
+
+def test_first_reach_is_the_first_time_at_the_demand() -> None:
+    zeta, wn = 0.5, 30.0
+    t = np.arange(0.0, 2.0, 1e-4)
+    wd = wn * math.sqrt(1 - zeta**2)
+    resp = 1 - np.exp(-zeta * wn * t) * np.sin(wd * t + math.acos(zeta)) / math.sqrt(1 - zeta**2)
+    m = step_metrics(t, 20.0 + 55.0 * resp, 0.0, 20.0, 75.0, 2.0)
+    # the underdamped response first crosses 1 where sin(wd t + phi) = 0: t = (pi - phi) / wd
+    assert m.first_reach_s == pytest.approx((math.pi - math.acos(zeta)) / wd, abs=2e-4)
+    assert not m.meets(StepSpec(overshoot_pct=20.0, settling_s=1.0, first_reach_s=0.05))
+    assert m.meets(StepSpec(overshoot_pct=20.0, settling_s=1.0, first_reach_s=0.1))
+    # a first-order response never reaches it
+    never = step_metrics(t, 20.0 + 55.0 * (1.0 - np.exp(-t / 0.1)), 0.0, 20.0, 75.0, 2.0)
+    assert math.isinf(never.first_reach_s)
