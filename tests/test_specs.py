@@ -128,3 +128,13 @@ def test_no_filter_fails_the_ripple_reduction() -> None:
     result = run_scenario(scn, seed=1)
     assert {"ripple_reduction_db", "ripple_pct", "filter_flag"} <= _verdicts(result, "FAIL")
     assert abs(result.figure("ripple_reduction_db")) < 1.0  # the same as its reference without a filter
+
+
+def test_a_step_starts_where_the_valve_truly_was() -> None:
+    """fig. 17's vacuum valve has not reached 20 % when the step comes: the step is measured from 17.4 %."""
+    result = run_scenario("fig17-l0.8")
+    t, y = result.trace.signal("Truth_Position")
+    before = y[t < result.t0 + 0.5][-1]
+    (step,) = result.steps
+    assert step.metrics.start_pct == before == pytest.approx(17.4, abs=0.1)
+    assert step.metrics.end_pct == 75.0
