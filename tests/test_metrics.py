@@ -93,3 +93,50 @@ def test_first_reach_is_the_first_time_at_the_demand() -> None:
     # a first-order response never reaches it
     never = step_metrics(t, 20.0 + 55.0 * (1.0 - np.exp(-t / 0.1)), 0.0, 20.0, 75.0, 2.0)
     assert math.isinf(never.first_reach_s)
+
+
+def test_the_spec_names_its_rows_and_the_metrics_keep_the_step() -> None:
+    m = step_metrics(np.arange(0.0, 1.0, 1e-3), np.full(1000, 75.0), 0.0, 20.0, 75.0, 1.0)
+    assert (m.start_pct, m.end_pct) == (20.0, 75.0)
+    assert [row[0] for row in StepSpec().limits(m)] == ["overshoot_pct", "settling_s", "steady_state_error_pct"]
+    rows = StepSpec(first_reach_s=0.5).limits(m)
+    assert [row[0] for row in rows][-1] == "first_reach_s" and rows[-1][1:] == (0.0, -math.inf, 0.5)
+    with pytest.raises(ConfigError, match="need a step"):
+        step_metrics(np.arange(5.0), np.arange(5.0), 0.0, 1.0, 1.0, 5.0)
+    with pytest.raises(ConfigError, match="fewer than 3 samples"):
+        step_metrics(np.arange(5.0), np.arange(5.0), 3.0, 0.0, 1.0, 5.0)
+    assert step_metrics(np.arange(5.0), np.ones(5), 2.0, 0.0, 1.0, 5.0).settling_time_s == 0.0  # 3 are enough
+
+
+def test_window_band_edge_and_tail_are_as_documented() -> None:
+    """Integer times and values, so that every comparison is exact."""
+    t = np.arange(0.0, 10.0)
+    # the window ends before t_end: a wild sample at t_end is not judged
+    y = np.array([0, 4, 4, 4, 4, 4, 4, 4, 4, 40], dtype=float)
+    m = step_metrics(t, y, 0.0, 0.0, 4.0, 9.0, band_frac=0.25, tail_s=2.0)
+    assert m.overshoot_pct == 0.0 and m.settling_time_s == 1.0
+    # exactly on the band's edge is inside it
+    y = np.array([0, 3, 5, 3, 5, 3, 5, 3, 5, 3], dtype=float)
+    assert step_metrics(t, y, 0.0, 0.0, 4.0, 10.0, band_frac=0.25).settling_time_s == 1.0
+    # leaving the band on the second-to-last sample: settled at the last one, not never
+    y = np.array([0, 4, 4, 4, 4, 4, 4, 4, 0, 4], dtype=float)
+    assert step_metrics(t, y, 0.0, 0.0, 4.0, 10.0, band_frac=0.25).settling_time_s == 9.0
+    # the tail is the last tail_s seconds, both ends included: samples at 7, 8 and 9 s
+    y = np.array([0, 4, 4, 4, 4, 4, 1, 4, 4, 1], dtype=float)
+    assert step_metrics(t, y, 0.0, 0.0, 4.0, 10.0, tail_s=2.0).steady_state_error_pct == pytest.approx(1.0)
+    y = np.array([0, 4, 4, 4, 4, 4, 4, 1, 4, 4], dtype=float)
+    assert step_metrics(t, y, 0.0, 0.0, 4.0, 10.0, tail_s=2.0).steady_state_error_pct == pytest.approx(1.0)
+    # reaching the level exactly counts as reaching it
+    y = np.array([0, 2, 4, 4, 4, 4, 4, 4, 4, 4], dtype=float)
+    m = step_metrics(t, y, 0.0, 0.0, 4.0, 10.0)
+    assert m.first_reach_s == 2.0 and m.rise_time_s == 1.0  # 10 % at 1 s (2 >= 0.4), 90 % at 2 s
+
+
+def test_model_fit_needs_two_samples_and_a_varying_measurement() -> None:
+    assert model_fit(np.array([0.0, 1.0]), np.array([0.0, 1.0])) == 100.0
+    with pytest.raises(ConfigError, match="same length >= 2"):
+        model_fit(np.array([1.0]), np.array([1.0]))
+    with pytest.raises(ConfigError, match="same length"):
+        model_fit(np.array([0.0, 1.0, 2.0]), np.array([0.0, 1.0]))
+    with pytest.raises(ConfigError, match="constant measurement"):
+        model_fit(np.ones(5), np.ones(5))
