@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test bench bench-realtime lint clean calibration
+.PHONY: setup demo test bench bench-realtime lint clean calibration mutation
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -40,6 +40,13 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy
+
+## mutation: mutmut over dbc/, ecu/, emulator/ and harness/analysis/metrics.py, one module at a time
+## against the tests that concern it (tools/mutation.py); MODULES="dbc/e2e.py ..." for some of them;
+## prints each module's score and surviving mutants, then the total
+mutation: $(STAMP)
+	$(PY) -m pip install --quiet 'mutmut>=3.8,<4'
+	$(PY) tools/mutation.py $(MODULES)
 
 clean:
 	rm -rf $(VENV) build out .pytest_cache .mypy_cache .ruff_cache .hypothesis
