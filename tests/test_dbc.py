@@ -286,3 +286,31 @@ def test_fast_decode_gives_the_value_types_of_cantools() -> None:
             continue
         plain = spec.message.decode(raw, decode_choices=False)
         assert {k: type(v) for k, v in fast.items()} == {k: type(v) for k, v in plain.items()}, spec.name  # type: ignore[union-attr]
+
+
+def test_the_crc_table_is_the_bitwise_j1850_polynomial() -> None:
+    """The byte-wise lookup table against the bit-by-bit division by 0x1D (MSB first)."""
+    from dbc.e2e import _make_table
+
+    def bitwise(byte: int) -> int:
+        c = byte
+        for _ in range(8):
+            c = ((c << 1) ^ 0x1D) & 0xFF if c & 0x80 else (c << 1) & 0xFF
+        return c
+
+    assert _make_table() == tuple(bitwise(i) for i in range(256))
+
+
+def test_protect_writes_only_the_counter_nibble_and_the_crc() -> None:
+    payload = bytearray([0x00, 0xAF, 0x12, 0x34])
+    protect(0x0123, payload, 4)
+    assert payload[1] == 0xA4 and payload[2:] == bytearray([0x12, 0x34])  # the upper nibble is a signal's
+
+
+def test_a_repeated_or_jumping_counter_loses_no_frames() -> None:
+    """REPEATED and WRONG_SEQUENCE say nothing about lost frames: 0, as the first frame's."""
+    seq = SequenceCheck(max_delta=3)
+    assert seq.check(5) == (E2EStatus.OK, 0)
+    assert seq.check(5) == (E2EStatus.REPEATED, 0)
+    assert seq.check(12) == (E2EStatus.WRONG_SEQUENCE, 0)
+    assert seq.check(15) == (E2EStatus.OK, 2)

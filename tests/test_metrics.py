@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from dbc.errors import ConfigError
-from harness.analysis.metrics import StepSpec, model_fit, step_metrics
+from harness.analysis.metrics import StepSpec, model_fit, ripple_rms, step_metrics
 
 
 def test_first_order_step_has_textbook_metrics() -> None:
@@ -101,11 +102,21 @@ def test_the_spec_names_its_rows_and_the_metrics_keep_the_step() -> None:
     assert [row[0] for row in StepSpec().limits(m)] == ["overshoot_pct", "settling_s", "steady_state_error_pct"]
     rows = StepSpec(first_reach_s=0.5).limits(m)
     assert [row[0] for row in rows][-1] == "first_reach_s" and rows[-1][1:] == (0.0, -math.inf, 0.5)
-    with pytest.raises(ConfigError, match="need a step"):
+    with pytest.raises(ConfigError, match=r"^step metrics need a step \(start != end\)$"):
         step_metrics(np.arange(5.0), np.arange(5.0), 0.0, 1.0, 1.0, 5.0)
-    with pytest.raises(ConfigError, match="fewer than 3 samples"):
+    with pytest.raises(ConfigError, match=r"^step metrics: fewer than 3 samples in the window$"):
         step_metrics(np.arange(5.0), np.arange(5.0), 3.0, 0.0, 1.0, 5.0)
     assert step_metrics(np.arange(5.0), np.ones(5), 2.0, 0.0, 1.0, 5.0).settling_time_s == 0.0  # 3 are enough
+    # on the bounds is within them
+    exact = replace(m, overshoot_pct=5.0, settling_time_s=0.3, steady_state_error_pct=0.5)
+    assert exact.meets(StepSpec())
+
+
+def test_times_are_from_the_step() -> None:
+    t = np.arange(0.0, 10.0)
+    y = np.array([0, 0, 0, 1, 4, 4, 4, 4, 4, 4], dtype=float)
+    m = step_metrics(t, y, 2.0, 0.0, 4.0, 10.0, band_frac=0.25)
+    assert (m.rise_time_s, m.settling_time_s, m.first_reach_s) == (1.0, 2.0, 2.0)
 
 
 def test_window_band_edge_and_tail_are_as_documented() -> None:
@@ -134,9 +145,22 @@ def test_window_band_edge_and_tail_are_as_documented() -> None:
 
 def test_model_fit_needs_two_samples_and_a_varying_measurement() -> None:
     assert model_fit(np.array([0.0, 1.0]), np.array([0.0, 1.0])) == 100.0
-    with pytest.raises(ConfigError, match="same length >= 2"):
+    with pytest.raises(ConfigError, match=r"^model fit needs two series of the same length >= 2$"):
         model_fit(np.array([1.0]), np.array([1.0]))
     with pytest.raises(ConfigError, match="same length"):
         model_fit(np.array([0.0, 1.0, 2.0]), np.array([0.0, 1.0]))
-    with pytest.raises(ConfigError, match="constant measurement"):
+    with pytest.raises(ConfigError, match=r"^model fit is undefined for a constant measurement$"):
         model_fit(np.ones(5), np.ones(5))
+
+
+def test_ripple_rms_is_the_rms_of_the_component_at_the_frequency() -> None:
+    """A sine of amplitude A has an RMS of A / sqrt(2); a component 63 Hz away does not count, nor the mean."""
+    t = np.arange(0.0, 2.0, 1e-3)
+    y = 50.0 + 3.0 * np.sin(2 * np.pi * 100.0 * t) + 1.0 * np.sin(2 * np.pi * 37.0 * t)
+    assert ripple_rms(t, y, 100.0) == pytest.approx(3.0 / math.sqrt(2.0), rel=0.02)
+    assert ripple_rms(t, y, 37.0) == pytest.approx(1.0 / math.sqrt(2.0), rel=0.02)
+    assert ripple_rms(t, y, 200.0) < 0.01
+    # a frame every 2 ms is resampled (linearly) onto the 1 kHz grid: 37 Hz comes through within 5 %
+    assert ripple_rms(t[::2], y[::2], 37.0) == pytest.approx(1.0 / math.sqrt(2.0), rel=0.05)
+    with pytest.raises(ConfigError, match=r"0\.5 s"):
+        ripple_rms(t[:400], y[:400], 100.0)

@@ -16,6 +16,7 @@ limit cycle, no divergence); a unit can be stable and still miss the spec.
 
 from __future__ import annotations
 
+import itertools
 import math
 import random
 import time
@@ -29,7 +30,7 @@ import numpy as np
 from ecu.app import EcuConfig
 from emulator.unit import Unit, draw_unit
 from harness.analysis.metrics import StepMetrics
-from harness.experiments.scenarios import FIG14_SPEC, ScenarioResult, run_scenario
+from harness.experiments.scenarios import FIG14_SPEC, ScenarioResult, get, run_scenario
 from harness.nodes.params import Spread, dump_unit
 
 SCENARIOS = ("fig14", "fig15", "small3000")
@@ -159,7 +160,10 @@ class Population:
         if not self.units:
             return rows
         for k, ref in enumerate(self.units[0].steps):
-            label = f"{ref.scenario} @{ref.t_s:g}s {ref.metrics.start_pct:g}->{ref.metrics.end_pct:g}%"
+            # the demands (a step's measured start is the unit's own: where its valve truly was)
+            steps = get(ref.scenario).steps
+            before = next(a for a, b in itertools.pairwise(steps) if b.t_s == ref.t_s)
+            label = f"{ref.scenario} @{ref.t_s:g}s {before.demand_pct:g}->{ref.metrics.end_pct:g}%"
             for metric in (*METRICS, "stable"):
                 ok = sum((u.steps[k].stable if metric == "stable" else u.steps[k].checks[metric]) for u in self.units)
                 rows.append((label, metric, ok, len(self.units)))
