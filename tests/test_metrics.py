@@ -162,5 +162,8 @@ def test_ripple_rms_is_the_rms_of_the_component_at_the_frequency() -> None:
     assert ripple_rms(t, y, 200.0) < 0.01
     # a frame every 2 ms is resampled (linearly) onto the 1 kHz grid: 37 Hz comes through within 5 %
     assert ripple_rms(t[::2], y[::2], 37.0) == pytest.approx(1.0 / math.sqrt(2.0), rel=0.05)
-    with pytest.raises(ConfigError, match=r"0\.5 s"):
+    with pytest.raises(ConfigError, match=r"^ripple: need at least 0\.5 s of samples$"):
         ripple_rms(t[:400], y[:400], 100.0)
+    # exactly 0.5 s is enough (times k / 1000 are exact at 0 and 0.5)
+    half = np.arange(501) / 1000.0
+    assert ripple_rms(half, 3.0 * np.sin(2 * np.pi * 100.0 * half), 100.0) == pytest.approx(2.12, rel=0.05)

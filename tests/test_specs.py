@@ -39,6 +39,13 @@ def test_every_registered_scenario_has_a_spec_that_can_fail() -> None:
             assert bound.lo > -math.inf or bound.hi < math.inf, (name, bound)
 
 
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_every_scenario_meets_its_spec_on_unit_1(name: str) -> None:
+    """What `wgbench run NAME` exits 0 on: no FAIL, no XPASS, and at least one row judged."""
+    result = run_scenario(name, seed=1)
+    assert result.checks and result.passed, [(c.name, c.value, c.verdict) for c in result.checks if not c.passed]
+
+
 def test_a_scenario_without_a_spec_is_refused_at_definition() -> None:
     with pytest.raises(ConfigError, match="no spec"):
         Scenario("bare", "no spec", STEPS, 1.0, spec=None)
