@@ -279,7 +279,7 @@ register(
 # lam of the paper, and the same steps with the direction-aware controller.
 # The paper sets no limits for these; the bench's (VACUUM_SPECS) are absolute bounds the
 # direction-aware controller meets, and the lambda PI's known shortfalls are expected
-# failures with their figures (VACUUM_XFAILS, measured on unit 1).
+# failures with their figures (VACUUM_XFAILS, measured on units 1-3).
 VACUUM_LAMBDAS = (0.6, 0.8, 1.0, 1.5)
 FIG19_STEPS = (
     Step(0.0, 30.0),
@@ -293,9 +293,10 @@ FIG19_STEPS = (
 # Bounds, against the direction-aware controller's worst on units 1-3 (its margin in brackets):
 # fig. 17 (closing): overshoot 3.5 % (2.28: 1.2), settling 0.8 s (0.51: 0.29), steady-state error
 #   0.35 % (0.24: 0.11), first reach 1.5 s (0.90: 0.6; the paper's PI about 0.75 s);
-# fig. 18 (opening): overshoot 6 % (0.25), settling 0.8 s (0.65: 0.15), steady-state error 0.15 %
-#   (0.077: 0.07); no first reach: a response settling from one side (the direction-aware law, lam = 1.5
-#   on units 2 and 3) reaches the demand late or never while inside the band;
+# fig. 18 (opening): overshoot 6 % (0.25; lam = 1.5 overshoots 5.1 % on unit 1, within it), settling
+#   0.8 s (0.65: 0.15), steady-state error 0.15 % (0.077: 0.07); no first reach: a response settling
+#   from one side (the direction-aware law, lam = 1.5 on units 2 and 3) reaches the demand late or never
+#   while inside the band;
 # fig. 19 (sequence, every step): overshoot 20 % (17.1 on unit 1's 20 -> 60: 2.9), settling 1.4 s
 #   (1.26: 0.14), steady-state error 0.5 % (0.42: 0.08).
 # ``python -m harness.experiments.vacuum_figures [seed]`` prints the figures.
