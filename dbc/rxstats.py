@@ -60,8 +60,10 @@ class RxStats:
 
     per_message: dict[str, RxCounters] = field(default_factory=dict)
     unknown_id: int = 0
-    malformed: int = 0  # error frames, remote frames, extended IDs, FD frames
-    own_echo: int = 0  # own transmissions seen again (udp_multicast loops them back)
+    malformed: int = 0  # error frames, remote frames, extended IDs, ill-typed messages, undecodable datagrams
+    fd_frames: int = 0  # CAN FD frames (the bench's frames are classic): dropped
+    own_echo: int = 0  # own transmissions given back by the bus (is_rx false)
+    foreign: int = 0  # frames on one of this node's own transmit IDs that this node did not send
     dropped_overflow: int = 0  # frames left for the next tick by the per-tick bound
 
     def counters(self, name: str) -> RxCounters:
@@ -76,5 +78,11 @@ class RxStats:
         out: dict[str, dict[str, int]] = {
             name: {f.name: getattr(c, f.name) for f in fields(c)} for name, c in sorted(self.per_message.items())
         }
-        out["_other"] = {"unknown_id": self.unknown_id, "malformed": self.malformed, "own_echo": self.own_echo}
+        out["_other"] = {
+            "unknown_id": self.unknown_id,
+            "malformed": self.malformed,
+            "fd_frames": self.fd_frames,
+            "own_echo": self.own_echo,
+            "foreign": self.foreign,
+        }
         return out

@@ -14,7 +14,7 @@ from types import TracebackType
 import can
 
 from dbc.errors import ConfigError
-from harness.buses.frames import received_copy
+from harness.buses.frames import received_copy, well_typed
 
 
 class Recorder:
@@ -22,6 +22,7 @@ class Recorder:
 
     def __init__(self, path: Path | str | None = None, channel: str = "vcan0", keep: bool = True) -> None:
         self.frames: list[tuple[float, int, bytes]] = []
+        self.ill_typed = 0  # messages not recorded: a field not of python-can's type (frames.well_typed)
         self.keep = keep
         self.channel = channel
         self.path = Path(path) if path is not None else None
@@ -35,7 +36,10 @@ class Recorder:
                 raise ConfigError(f"cannot record to {self.path}: {err.strerror}") from err
 
     def on_message(self, msg: can.Message) -> None:
-        """Record one frame (received or sent)."""
+        """Record one frame (received or sent); an ill-typed message is counted, not recorded."""
+        if not well_typed(msg):
+            self.ill_typed += 1
+            return
         if self.keep:
             self.frames.append((msg.timestamp, msg.arbitration_id, bytes(msg.data)))
         if self._writer is not None:

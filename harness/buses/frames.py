@@ -11,6 +11,9 @@ reader -- sees no difference.
 
 from __future__ import annotations
 
+import math
+from typing import cast
+
 import can
 
 _new = object.__new__
@@ -33,6 +36,47 @@ SLOTS = frozenset(
         "dlc",
     }
 )
+
+
+def well_typed(msg: object) -> bool:
+    """Whether ``msg`` has python-can's types where the bench reads it: an ``int`` ID (no bool), bool
+    flags, bytes-like data of at most 64 bytes, an ``int`` DLC and a finite float (or int) timestamp;
+    and the ranges of python-can's own check (ID within 11 or 29 bits, DLC 0..64, timestamp >= 0).
+
+    A Message is built from anything (python-can's ``check=True`` checks values, not
+    types: ``arbitration_id=272.0`` passes); a consumer that relies on the declared
+    types -- compiled code, a log writer -- asks this first.  Never raises.
+    """
+    try:
+        fid: object = getattr(msg, "arbitration_id")  # noqa: B009
+        data: object = getattr(msg, "data")  # noqa: B009
+        dlc: object = getattr(msg, "dlc")  # noqa: B009
+        ts: object = getattr(msg, "timestamp")  # noqa: B009
+        flags: tuple[object, ...] = (
+            getattr(msg, "is_extended_id"),  # noqa: B009
+            getattr(msg, "is_remote_frame"),  # noqa: B009
+            getattr(msg, "is_error_frame"),  # noqa: B009
+            getattr(msg, "is_fd"),  # noqa: B009
+            getattr(msg, "bitrate_switch"),  # noqa: B009
+            getattr(msg, "error_state_indicator"),  # noqa: B009
+            getattr(msg, "is_rx"),  # noqa: B009
+        )
+    except AttributeError:
+        return False
+    if type(fid) is not int or type(dlc) is not int:
+        return False
+    if type(data) is not bytearray and type(data) is not bytes:
+        return False
+    if not all(f is True or f is False for f in flags):
+        return False
+    ident = cast(int, fid)
+    if not 0 <= ident < (0x20000000 if flags[0] else 0x800) or not 0 <= cast(int, dlc) <= 64:
+        return False
+    if len(cast(bytes, data)) > 64:
+        return False
+    if type(ts) is float:
+        return math.isfinite(cast(float, ts)) and cast(float, ts) >= 0.0
+    return type(ts) is int and cast(int, ts) >= 0
 
 
 def tx_frame(timestamp: float, arbitration_id: int, data: bytes | bytearray) -> can.Message:

@@ -89,6 +89,16 @@ class LoopbackUdpMulticastBus(UdpMulticastBus):
         return self._reader.own_dropped
 
     @property
+    def fd_dropped(self) -> int:
+        """FD frames read on a classic bus and not delivered (python-can drops them too)."""
+        return self._reader.fd_dropped
+
+    @property
+    def fd_counter(self) -> udpwire.Reader:
+        """What holds :attr:`fd_dropped` (a bus port reads it each poll)."""
+        return self._reader
+
+    @property
     def kernel_filter(self) -> bool:
         """Whether own echoes are dropped in the kernel (else: recognised by their bytes)."""
         return self._tx is not None
@@ -154,7 +164,10 @@ class LoopbackUdpMulticastBus(UdpMulticastBus):
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if not self._fast:
-            return super()._recv_internal(timeout)
+            msg, filtered = super()._recv_internal(timeout)
+            if msg is not None and udpwire.message_ill_typed(msg):
+                raise can.CanOperationError("malformed message: a field of the wrong type")
+            return msg, filtered
         deadline = None if not timeout else time.monotonic() + timeout
         while True:
             msg = self._reader.poll()

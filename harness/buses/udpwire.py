@@ -22,11 +22,12 @@ from __future__ import annotations
 import math
 import socket
 import struct
-from typing import cast
+from typing import Any, cast
 
 import can
+import msgpack
 from can.interfaces.udp_multicast.bus import SO_TIMESTAMPNS
-from can.interfaces.udp_multicast.utils import pack_message, unpack_message
+from can.interfaces.udp_multicast.utils import pack_message
 
 from harness.buses.frames import data_frame
 
@@ -167,6 +168,81 @@ def decode(datagram: bytes, timestamp: float) -> can.Message | None:
     return data_frame(timestamp, fid, ext, bytearray(datagram[start:end]))
 
 
+# the fields python-can's pack_message writes, and the type each must have on the wire
+_FLAGS = ("is_extended_id", "is_remote_frame", "is_error_frame", "is_fd", "bitrate_switch", "error_state_indicator")
+_FIELDS = frozenset({"timestamp", "arbitration_id", "channel", "dlc", "data", *_FLAGS})
+MAX_DATA = 64  # bytes: a CAN FD frame's largest payload
+
+
+def ill_typed(fields: object) -> str | None:
+    """Why ``fields`` (an unpacked datagram) is no frame python-can's ``pack_message`` could have written;
+    None when every field has its type.
+
+    python-can's ``unpack_message(check=True)`` checks values, not types: it takes an
+    ``arbitration_id`` of ``272.0`` or an ``is_extended_id`` of ``0``, and such a message
+    breaks every consumer that relies on the declared types (a compiled one raises).
+    The rule: ``arbitration_id`` an ``int`` (not a bool); every flag a ``bool``;
+    ``data`` bytes of at most 64 (or nil for a remote frame); ``dlc`` an ``int``;
+    ``timestamp`` a finite number (an int too: python-can packs what the sender's
+    attribute holds; the receiver stamps its own time anyway); ``channel`` nil, a
+    str or an int; no other key.
+    """
+    if type(fields) is not dict:
+        return "not a map"
+    mapping = cast(dict[Any, Any], fields)
+    if not mapping.keys() <= _FIELDS:
+        return "unknown field"
+    fid = mapping.get("arbitration_id", 0)
+    if type(fid) is not int:
+        return "arbitration_id not an int"
+    for name in _FLAGS:
+        flag = mapping.get(name, False)
+        if flag is not True and flag is not False:
+            return f"{name} not a bool"
+    data = mapping.get("data")
+    if data is not None and (type(data) is not bytes or len(data) > MAX_DATA):
+        return "data not bytes of at most 64"
+    dlc = mapping.get("dlc")
+    if dlc is not None and type(dlc) is not int:
+        return "dlc not an int"
+    ts = mapping.get("timestamp", 0.0)
+    if (type(ts) is not float and type(ts) is not int) or not math.isfinite(ts):
+        return "timestamp not a finite number"
+    channel = mapping.get("channel")
+    if channel is not None and type(channel) is not str and type(channel) is not int:
+        return "channel not a str or an int"
+    return None
+
+
+def message_ill_typed(msg: can.Message) -> bool:
+    """Whether a Message's fields are not of python-can's types (the :func:`ill_typed` rule, on a Message)."""
+    fields = {name: getattr(msg, name) for name in _FIELDS}
+    fields["data"] = bytes(fields["data"]) if type(fields["data"]) is bytearray else fields["data"]
+    return ill_typed(fields) is not None
+
+
+def unpack(datagram: bytes, timestamp: float) -> can.Message:
+    """``unpack_message(datagram, replace={"timestamp": timestamp}, check=True)``, with the types checked.
+
+    Raises :class:`can.CanOperationError` for whatever is not a frame: no msgpack,
+    a truncated or oversized datagram, a field of the wrong type (:func:`ill_typed`)
+    or value (the library's check).
+    """
+    try:
+        fields = msgpack.unpackb(datagram, raw=False)
+    except Exception as exc:
+        raise can.CanOperationError("could not unpack received message") from exc
+    why = ill_typed(fields)
+    if why is not None:
+        raise can.CanOperationError(f"malformed message: {why}")
+    mapping = cast(dict[str, Any], fields)
+    mapping["timestamp"] = timestamp
+    try:
+        return can.Message(check=True, **mapping)
+    except Exception as exc:
+        raise can.CanOperationError("could not unpack received message") from exc
+
+
 class Reader:
     """Reads a udp_multicast bus's socket without waiting, as python-can's receive does.
 
@@ -175,7 +251,11 @@ class Reader:
     ``SO_TIMESTAMPNS`` stamps each datagram).  A datagram in ``sent`` is this
     bus's own echo: removed from ``sent``, counted in :attr:`own_dropped`,
     skipped.  The checks and errors are python-can's
-    (``GeneralPurposeUdpMulticastBus.recv`` and ``UdpMulticastBus._recv_internal``).
+    (``GeneralPurposeUdpMulticastBus.recv`` and ``UdpMulticastBus._recv_internal``),
+    and the types of the fields are checked too (:func:`unpack`): a datagram that is
+    no frame raises :class:`can.CanOperationError`, which the bench counts as
+    malformed.  An FD frame on a classic bus is not delivered (as python-can does)
+    and counted in :attr:`fd_dropped`.
     """
 
     def __init__(self, sock: socket.socket, max_buffer: int, ancillary_size: int, fd: bool) -> None:
@@ -185,6 +265,7 @@ class Reader:
         self.fd = fd
         self.sent: dict[bytes, None] = {}
         self.own_dropped = 0
+        self.fd_dropped = 0
 
     def poll(self) -> can.Message | None:
         """The next message waiting on the socket; None when none is."""
@@ -209,11 +290,9 @@ class Reader:
             msg = decode(data, timestamp)
             if msg is not None:
                 return msg
-            try:
-                msg = unpack_message(data, replace={"timestamp": timestamp}, check=True)
-            except Exception as exc:
-                raise can.CanOperationError("could not unpack received message") from exc
+            msg = unpack(data, timestamp)
             if msg.is_fd and not self.fd:
+                self.fd_dropped += 1
                 continue  # an FD frame on a classic bus: not delivered (as python-can does)
             return msg
 

@@ -22,6 +22,7 @@ from dbc.codec import Codec, Receiver, default_codec
 from dbc.e2e import E2EStatus
 from dbc.rxstats import RxCounters
 from harness.buses.factory import open_bus
+from harness.buses.frames import well_typed
 from harness.realtime.capture import drain, stop_on_signals
 
 CLEAR = "\x1b[H\x1b[2J"
@@ -75,8 +76,8 @@ class SignalTable:
             view.values = dict(decoded.signals)
 
     def on_message(self, msg: can.Message) -> None:
-        """Listener form of :meth:`update`."""
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+        """Listener form of :meth:`update` (an ill-typed message counts as malformed)."""
+        if not well_typed(msg) or msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             self.malformed += 1
             return
         self.update(msg.timestamp, msg.arbitration_id, msg.data)
@@ -107,7 +108,7 @@ class SignalTable:
             ids = ", ".join(f"0x{i:03X} x{n}" for i, n in sorted(self.unknown.items()))
             lines.append(f"IDs not in the DBC: {ids}")
         if self.malformed:
-            lines.append(f"error/remote/extended frames: {self.malformed}")
+            lines.append(f"error/remote/extended or ill-typed frames: {self.malformed}")
         if not lines:
             lines.append("no frames yet")
         return "\n".join(lines)

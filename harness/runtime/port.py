@@ -48,6 +48,9 @@ class BusPort:
         self.last_status: dict[str, E2EStatus] = {}
         for name in self.rx_names:
             self.stats.counters(name)
+        # a bus that drops FD frames itself (udp_multicast on a classic bus) counts them: folded into stats
+        self._fd_source: object | None = getattr(bus, "fd_counter", None)
+        self._fd_seen = 0
 
     def poll(self) -> list[Decoded]:
         """Every usable frame waiting on the bus, in arrival order (non-blocking).
@@ -56,6 +59,12 @@ class BusPort:
         counted in :attr:`stats` and dropped.
         """
         # the loop is harness.runtime.rx.drain, compiled with the hot-path modules (tools/build_native.py)
+        source = self._fd_source
+        if source is not None:
+            n = int(getattr(source, "fd_dropped", 0))
+            if n != self._fd_seen:
+                self.stats.fd_frames += n - self._fd_seen
+                self._fd_seen = n
         return drain(
             self.bus,
             self.receiver,

@@ -39,11 +39,19 @@ def drain(
 ) -> list[Decoded]:
     """Up to ``max_frames`` frames off ``bus``: the decoded ones whose E2E status is OK, in arrival order.
 
-    The rest is counted in ``stats``: malformed (error, remote, extended,
-    FD frames and bus errors), own echoes, unknown IDs, and per message
-    every E2E verdict; ``last_status`` gets each decoded message's verdict.
-    ``tap`` sees every frame read.  More than ``max_frames`` waiting counts
-    one ``dropped_overflow`` and leaves the rest queued.
+    The rest is counted in ``stats``: malformed (error, remote, extended
+    frames, bus errors, and messages whose fields are not of python-can's
+    types: an ``arbitration_id`` that is no int, a flag that is no bool, data
+    that is no bytes/bytearray), FD frames, own echoes (``is_rx`` false: the
+    bus gave back what this node sent), foreign frames on this node's own IDs
+    (somebody else sending them), unknown IDs, and per message every E2E
+    verdict; ``last_status`` gets each decoded message's verdict.  ``tap``
+    sees every well-typed frame read.  More than ``max_frames`` waiting
+    counts one ``dropped_overflow`` and leaves the rest queued.
+
+    Whatever the bus hands over, this never raises: the fields are read
+    untyped and checked before use (compiled, a typed read of an ill-typed
+    field would raise ``TypeError``).
     """
     out: list[Decoded] = []
     recv = bus.recv
@@ -59,20 +67,43 @@ def drain(
             continue
         if msg is None:
             return out
-        if tap is not None:
-            tap(msg)
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
+        # read untyped (see above), and checked
+        fid_obj: object = getattr(msg, "arbitration_id")  # noqa: B009
+        data: object = getattr(msg, "data")  # noqa: B009
+        err: object = getattr(msg, "is_error_frame")  # noqa: B009
+        remote: object = getattr(msg, "is_remote_frame")  # noqa: B009
+        ext: object = getattr(msg, "is_extended_id")  # noqa: B009
+        fd: object = getattr(msg, "is_fd")  # noqa: B009
+        if (
+            type(fid_obj) is not int
+            or (type(data) is not bytearray and type(data) is not bytes)
+            or (err is not False and err is not True)
+            or (remote is not False and remote is not True)
+            or (ext is not False and ext is not True)
+            or (fd is not False and fd is not True)
+        ):
             stats.malformed += 1
             continue
-        fid: int = msg.arbitration_id
+        if tap is not None:
+            tap(msg)
+        if fd:
+            stats.fd_frames += 1
+            continue
+        if err or remote or ext:
+            stats.malformed += 1
+            continue
+        fid = cast(int, fid_obj)
         if fid in own_ids:
-            stats.own_echo += 1
+            if getattr(msg, "is_rx") is False:  # noqa: B009
+                stats.own_echo += 1
+            else:
+                stats.foreign += 1
             continue
         if fid not in wanted:
             if fid not in known_ids:
                 stats.unknown_id += 1
             continue  # a known frame for somebody else
-        decoded = decode(fid, msg.data)
+        decoded = decode(fid, cast(bytearray, data))
         status = decoded.status
         name = cast(str, decoded.name)  # a frame the receiver listens to always has its name
         last_status[name] = status
