@@ -92,7 +92,7 @@ class RxStatsMessage(enum.IntEnum):
     WG_Feedback = 0
     ENG_Status = 1
     WG_Demand = 2
-    UNKNOWN_ID = 255
+    OTHER = 15
 
 
 class FaultAction(enum.IntEnum):

@@ -36,7 +36,8 @@ from ecu.uds import Context, UdsServer
 RX = ("WG_Feedback", "WG_Demand", "ENG_Status", "UDS_PhysReq", "UDS_FuncReq")
 TX = ("WG_Command", "ECU_Status", "ECU_Learn", "ECU_Dtc", "ECU_RxStats", "ECU_LoopStats", "UDS_Resp")
 DIAG_RX = {"UDS_PhysReq": False, "UDS_FuncReq": True}  # diagnostic request -> functionally addressed
-RXSTATS_INDEX = {m.name: int(m) for m in values.RxStatsMessage if m is not values.RxStatsMessage.UNKNOWN_ID}
+RXSTATS_INDEX = {m.name: int(m) for m in values.RxStatsMessage if m is not values.RxStatsMessage.OTHER}
+RXSTATS_WRAP = 512  # ECU_RxStats counters are the counts modulo 512 (the DBC's comment of ECU_RxStats)
 
 # DBC signal -> EcuApp input, per received message (the arguments of on_feedback / on_demand / on_engine)
 INPUTS: dict[str, tuple[str, ...]] = {
@@ -210,27 +211,28 @@ class EcuStep:
                 "Learn_Duration": min(app.autofind.duration_s if app.autofind else app.learn_duration_s, 65.535),
             },
         )
-        names = [*list(RXSTATS_INDEX), "UNKNOWN_ID"]
+        names = [*list(RXSTATS_INDEX), "OTHER"]
         name = names[self._rx_row % len(names)]
         self._rx_row += 1
-        if name == "UNKNOWN_ID":
+        w = RXSTATS_WRAP
+        if name == "OTHER":
             row = {
-                "RxStats_Message": int(values.RxStatsMessage.UNKNOWN_ID),
-                "RxStats_Lost": 0,
-                "RxStats_CrcErrors": 0,
-                "RxStats_Repeated": 0,
-                "RxStats_SequenceErrors": 0,
-                "RxStats_Malformed": min(stats.unknown_id + stats.malformed, 255),
+                "RxStats_Message": int(values.RxStatsMessage.OTHER),
+                "RxStats_Lost": stats.foreign % w,
+                "RxStats_CrcErrors": stats.fd_frames % w,
+                "RxStats_Repeated": stats.unknown_id % w,
+                "RxStats_SequenceErrors": stats.dropped_overflow % w,
+                "RxStats_Malformed": stats.malformed % w,
             }
         else:
             c = stats.counters(name)
             row = {
                 "RxStats_Message": RXSTATS_INDEX[name],
-                "RxStats_Lost": min(c.lost, 255),
-                "RxStats_CrcErrors": min(c.crc_errors, 255),
-                "RxStats_Repeated": min(c.repeated, 255),
-                "RxStats_SequenceErrors": min(c.sequence_errors, 255),
-                "RxStats_Malformed": min(c.length_errors + c.out_of_range, 255),
+                "RxStats_Lost": c.lost % w,
+                "RxStats_CrcErrors": c.crc_errors % w,
+                "RxStats_Repeated": c.repeated % w,
+                "RxStats_SequenceErrors": c.sequence_errors % w,
+                "RxStats_Malformed": (c.length_errors + c.out_of_range) % w,
             }
         out.send("ECU_RxStats", row)
         out.send("ECU_LoopStats", loop_stats_values("EcuLoop", loop))

@@ -2,7 +2,7 @@
 
 The udp_multicast wire edge (:func:`harness.buses.udpwire.unpack` and the
 bus's reader, fed without a socket), the compiled drain, the recorder with
-every log format, the monitor.
+every log format, the monitor, and ECU_RxStats' wrapping counters.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from can.interfaces.udp_multicast.utils import pack_message
 
 from dbc.codec import Receiver, default_codec
 from dbc.rxstats import RxStats
+from ecu.step import RXSTATS_WRAP
 from harness.analysis.recording import Recorder
 from harness.buses import udpwire
 from harness.buses.frames import well_typed
@@ -25,6 +26,7 @@ from harness.experiments.wirefuzz import LOG_FORMATS, FeedBus, fuzz_wire
 from harness.nodes import wiring
 from harness.realtime.monitor import SignalTable
 from harness.runtime.rx import drain
+from harness.runtime.stats import LoopStats
 
 CODEC = default_codec()
 COMMAND = CODEC.spec("WG_Command").frame_id
@@ -189,3 +191,27 @@ def test_the_wire_fuzzer_finds_nothing() -> None:
     assert report.frames > 100 and report.refused > 800 and report.fd_dropped > 0
     assert report.frames + report.refused + report.fd_dropped == report.datagrams  # every one accounted
     assert report.not_recorded > 0
+
+
+def test_rxstats_counters_wrap_modulo_512() -> None:
+    ecu = wiring.ecu_step(CODEC)
+    stats = RxStats()
+    for name in ecu.rx:
+        stats.counters(name)
+    c = stats.counters("WG_Feedback")
+    c.lost, c.crc_errors, c.repeated, c.sequence_errors, c.length_errors = 513, 1000, 511, 512, 7
+    stats.unknown_id, stats.malformed, stats.fd_frames, stats.foreign, stats.dropped_overflow = 600, 1030, 5, 3, 2
+    loop = LoopStats(ecu.period_s)
+    rows = {}
+    for k in range(500):
+        for fid, data in ecu.step(k * 0.001, k, [], stats, loop):
+            if fid == CODEC.spec("ECU_RxStats").frame_id:
+                d = CODEC.decode(fid, data)
+                rows[int(d.signals["RxStats_Message"])] = d.signals
+    assert RXSTATS_WRAP == 512
+    fb = rows[0]
+    assert (fb["RxStats_Lost"], fb["RxStats_CrcErrors"], fb["RxStats_Repeated"]) == (1, 1000 % 512, 511)
+    assert (fb["RxStats_SequenceErrors"], fb["RxStats_Malformed"]) == (0, 7)
+    other = rows[15]
+    assert (other["RxStats_Lost"], other["RxStats_CrcErrors"], other["RxStats_Repeated"]) == (3, 5, 600 - 512)
+    assert (other["RxStats_SequenceErrors"], other["RxStats_Malformed"]) == (2, 1030 - 1024)

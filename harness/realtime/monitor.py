@@ -194,9 +194,16 @@ def status(bus_spec: str | None, *, duration_s: float = 0.6, allow_lan_multicast
             f"(last 1000 ticks), max {v[f'{prefix}_LatenessMax']:.2f} ms, late ticks {v[f'{prefix}_LateTicks']:.0f}"
         )
     for name, row in sorted(rows.items()):
+        if name == values.RxStatsMessage.OTHER.name:
+            lines.append(
+                f"ecu rx other: foreign on own IDs {row['RxStats_Lost']:.0f}, fd {row['RxStats_CrcErrors']:.0f}, "
+                f"unknown IDs {row['RxStats_Repeated']:.0f}, overflow {row['RxStats_SequenceErrors']:.0f}, "
+                f"malformed {row['RxStats_Malformed']:.0f} (mod 512)"
+            )
+            continue
         lines.append(
             f"ecu rx {name}: lost {row['RxStats_Lost']:.0f}, crc {row['RxStats_CrcErrors']:.0f}, "
             f"repeated {row['RxStats_Repeated']:.0f}, sequence {row['RxStats_SequenceErrors']:.0f}, "
-            f"malformed {row['RxStats_Malformed']:.0f}"
+            f"malformed {row['RxStats_Malformed']:.0f} (mod 512)"
         )
     return "\n".join(lines)
