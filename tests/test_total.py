@@ -215,3 +215,12 @@ def test_rxstats_counters_wrap_modulo_512() -> None:
     other = rows[15]
     assert (other["RxStats_Lost"], other["RxStats_CrcErrors"], other["RxStats_Repeated"]) == (3, 5, 600 - 512)
     assert (other["RxStats_SequenceErrors"], other["RxStats_Malformed"]) == (2, 1030 - 1024)
+
+
+def test_a_datagram_timestamp_that_is_no_number_is_refused_on_the_fast_path_too() -> None:
+    datagram = pack_message(can.Message(arbitration_id=COMMAND, data=bytes(8), is_extended_id=False, timestamp=1.0))
+    assert udpwire.decode(datagram, 2.0) is not None  # the common frame takes the fast path
+    nan = msgpack.packb(_fields(timestamp=math.nan), use_bin_type=True)
+    assert udpwire.decode(nan, 2.0) is None
+    with pytest.raises(can.CanOperationError):
+        udpwire.unpack(nan, 2.0)

@@ -106,7 +106,7 @@ def encode(msg: can.Message) -> bytes | None:
 
 def decode(datagram: bytes, timestamp: float) -> can.Message | None:
     """``unpack_message(datagram, replace={"timestamp": timestamp}, check=True)`` for a datagram
-    :func:`encode` could have written; None for any other datagram, valid or not.
+    :func:`encode` could have written with a finite timestamp; None for any other datagram, valid or not.
 
     Never raises: whatever is not exactly that layout is left to the library.
     """
@@ -114,6 +114,8 @@ def decode(datagram: bytes, timestamp: float) -> can.Message | None:
         return None
     if timestamp < 0.0 or not math.isfinite(timestamp):
         return None  # the library refuses it: let it say so
+    if not math.isfinite(_DOUBLE.unpack_from(datagram, len(_HEAD))[0]):
+        return None  # the sender's own timestamp is replaced, but one that is no number makes no frame (unpack)
     pos = _T_ID + len(_K_ID)
     n = len(datagram)
     if pos >= n:
