@@ -153,7 +153,7 @@ def test_the_drain_counts_ill_typed_messages_and_never_raises() -> None:
     try:
         stats = RxStats()
         tapped: list[can.Message] = []
-        out = drain(bus, Receiver(CODEC, ["WG_Feedback"]), frozenset(), CODEC.known_ids, stats, {}, tapped.append, 64)
+        out = drain(bus, Receiver(CODEC, ("WG_Feedback",)), frozenset(), CODEC.known_ids, stats, {}, tapped.append, 64)
         assert out == [] and tapped == []
         assert stats.malformed == len(msgs)
     finally:

@@ -72,7 +72,7 @@ def well_typed(msg: object) -> bool:
     ident = cast(int, fid)
     if not 0 <= ident < (0x20000000 if flags[0] else 0x800) or not 0 <= cast(int, dlc) <= 64:
         return False
-    if len(cast(bytes, data)) > 64:
+    if len(cast("bytes | bytearray", data)) > 64:
         return False
     if type(ts) is float:
         return math.isfinite(cast(float, ts)) and cast(float, ts) >= 0.0

@@ -103,7 +103,7 @@ def drain(
             if fid not in known_ids:
                 stats.unknown_id += 1
             continue  # a known frame for somebody else
-        decoded = decode(fid, cast(bytearray, data))
+        decoded = decode(fid, cast("bytes | bytearray", data))
         status = decoded.status
         name = cast(str, decoded.name)  # a frame the receiver listens to always has its name
         last_status[name] = status
