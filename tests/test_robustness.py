@@ -25,7 +25,7 @@ async def test_bad_frames_are_counted_and_the_loop_keeps_running() -> None:
     async with SimBench(seed=1, start_pct=50.0) as bench:
         bench.demand(50.0)
         await bench.run_for(0.2)
-        intruder = can.Bus(interface="wgsim", channel=bench.channel)
+        intruder = can.Bus(interface="wgsim", channel=bench.channel, preserve_timestamps=True)
         try:
             fb_id = CODEC.spec("WG_Feedback").frame_id
             good = bytearray(_feedback(3))
@@ -67,7 +67,7 @@ async def test_a_forged_frame_with_a_wrong_data_id_is_rejected() -> None:
     async with SimBench(seed=1, start_pct=50.0) as bench:
         bench.demand(50.0)
         await bench.run_for(0.1)
-        intruder = can.Bus(interface="wgsim", channel=bench.channel)
+        intruder = can.Bus(interface="wgsim", channel=bench.channel, preserve_timestamps=True)
         try:
             data = bytearray(_feedback(9, voltage=0.3))  # would read as "fully closed"
             data[0] = e2e_crc(CODEC.spec("WG_Command").data_id, data)

@@ -9,7 +9,7 @@ from harness.experiments.scenarios import run_scenario
 
 
 def _exchange(interface: str) -> list[tuple[str, int, bytes, float]]:
-    kwargs = {"preserve_timestamps": True} if interface == "virtual" else {}
+    kwargs = {"preserve_timestamps": True}
     a = can.Bus(interface=interface, channel=f"eq-{interface}", **kwargs)
     b = can.Bus(interface=interface, channel=f"eq-{interface}", **kwargs)
     c = can.Bus(interface=interface, channel=f"eq-{interface}", receive_own_messages=True, **kwargs)

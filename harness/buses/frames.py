@@ -12,7 +12,8 @@ reader -- sees no difference.
 from __future__ import annotations
 
 import math
-from typing import cast
+from copy import deepcopy as _deepcopy
+from typing import Any, cast
 
 import can
 
@@ -121,5 +122,33 @@ def received_copy(msg: can.Message, channel: str) -> can.Message:
     copy.bitrate_switch = False
     copy.error_state_indicator = False
     copy.data = bytearray() if remote else bytearray(msg.data)
+    copy.dlc = msg.dlc
+    return copy
+
+
+def delivered_copy(msg: can.Message, channel: Any, timestamp: float, is_rx: bool) -> can.Message:
+    """What python-can's ``virtual`` hands each receiver: ``deepcopy(msg)`` with ``timestamp``, ``channel``
+    and ``is_rx`` set (``wgsim``'s send, :mod:`harness.buses.simbus`).
+
+    Every slot is carried over as it is (FD's bit-rate switch and error state
+    indicator too) and ``data`` is a buffer of the receiver's own, of the same
+    type as the sender's.
+    """
+    copy: can.Message = _new(_Message)
+    copy.timestamp = timestamp
+    copy.arbitration_id = msg.arbitration_id
+    copy.is_extended_id = msg.is_extended_id
+    copy.is_remote_frame = msg.is_remote_frame
+    copy.is_error_frame = msg.is_error_frame
+    copy.channel = channel
+    copy.is_fd = msg.is_fd
+    copy.is_rx = is_rx
+    copy.bitrate_switch = msg.bitrate_switch
+    copy.error_state_indicator = msg.error_state_indicator
+    data: object = getattr(msg, "data")  # noqa: B009  (read untyped: any type is copied as deepcopy would)
+    if type(data) is bytearray:
+        copy.data = bytearray(cast(bytearray, data))
+    else:
+        setattr(copy, "data", _deepcopy(data))  # noqa: B010
     copy.dlc = msg.dlc
     return copy

@@ -1,30 +1,35 @@
 """``wgsim``: an in-process python-can interface for simulated time.
 
-It behaves like python-can's ``virtual`` interface (every bus on the same
-channel name receives what the others send, optionally its own frames too)
-with two differences that matter in a single-threaded simulated-time loop:
+It behaves as python-can's ``virtual`` interface does, field for field
+(every bus on the same channel name receives what the others send,
+optionally its own frames too; each receiver gets a message object and a
+``data`` of its own, with every flag of the sent one, FD's ``bitrate_switch``
+and ``error_state_indicator`` included; ``channel`` the channel name as given,
+``is_rx`` false on the sender's own copy; the timestamp ``time.time()`` at
+send, or the sender's with ``preserve_timestamps=True``, as the bench's
+simulated-time runs open it), with two differences that matter in a
+single-threaded simulated-time loop:
 
-* a frame is copied once (:func:`harness.buses.frames.received_copy`, the Message
-  constructor's result without its cost), and that copy is shared by the
-  receivers, instead of a ``deepcopy`` per receiver (measured: send to two
-  receivers 17 us -> 2.5 us); receivers must not modify it;
+* a copy is :func:`harness.buses.frames.delivered_copy` (the slots set
+  directly, what ``deepcopy`` gives without its cost: measured, send to two
+  receivers 17 us -> 3 us);
 * ``recv`` never blocks: in simulated time nothing can arrive while the only
   thread waits, so an empty queue returns ``None`` at once.
 
-Timestamps are the sender's (simulated) timestamps.  Registered with
-python-can as the interface ``wgsim`` (entry point), so ``can.Bus(interface=
-"wgsim", channel="x")`` works; the tests check that it delivers the same
-frames as ``virtual``.
+Registered with python-can as the interface ``wgsim`` (entry point), so
+``can.Bus(interface="wgsim", channel="x")`` works; the tests put the same
+messages through it and through ``virtual`` and compare every attribute.
 """
 
 from __future__ import annotations
 
+import time
 from collections import deque
 from typing import Any, ClassVar
 
 import can
 
-from harness.buses.frames import received_copy
+from harness.buses.frames import delivered_copy
 
 
 class SimBus(can.BusABC):
@@ -32,9 +37,17 @@ class SimBus(can.BusABC):
 
     _channels: ClassVar[dict[str, list[SimBus]]] = {}
 
-    def __init__(self, channel: Any = "wgsim", receive_own_messages: bool = False, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        channel: Any = "wgsim",
+        receive_own_messages: bool = False,
+        preserve_timestamps: bool = False,
+        **kwargs: Any,
+    ) -> None:
         self._queue: deque[can.Message] = deque()
         self._own = receive_own_messages
+        self._preserve = preserve_timestamps
+        self._channel_id = channel  # what virtual puts in each copy's channel
         self._channel_name = str(channel)
         super().__init__(channel=channel, **kwargs)
         self.channel_info = f"wgsim in-process channel {self._channel_name!r}"
@@ -45,13 +58,14 @@ class SimBus(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if not self._open:
             raise can.CanOperationError("wgsim bus is shut down")
-        # one copy, shared by every receiver: receivers must treat received
-        # frames as read-only (the bench's nodes and recorder do)
-        copy = received_copy(msg, self._channel_name)
-        own = self._own
+        # as virtual: a copy per receiver, stamped now unless timestamps are preserved
+        timestamp = msg.timestamp if self._preserve else time.time()
+        channel = self._channel_id
         for peer in self._peers:
-            if peer is not self or own:
-                peer._queue.append(copy)
+            if peer is not self:
+                peer._queue.append(delivered_copy(msg, channel, timestamp, True))
+            elif self._own:
+                peer._queue.append(delivered_copy(msg, channel, timestamp, False))
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         # the hot path of every node's poll: skip BusABC's timeout loop, which

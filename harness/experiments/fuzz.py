@@ -60,7 +60,7 @@ class _Bench:
 
     def __init__(self, codec: Codec, seed: int) -> None:
         self.channel = f"fuzz-{next(_channels)}"
-        self.buses = [can.Bus(interface="wgsim", channel=self.channel) for _ in range(4)]
+        self.buses = [can.Bus(interface="wgsim", channel=self.channel, preserve_timestamps=True) for _ in range(4)]
         self.emulator = wiring.emulator_step(codec, draw_unit(seed), noise_seed=seed, fault_injection=False)
         self.ecu = wiring.ecu_step(codec)
         self.vehicle = wiring.vehicle_step(codec)
