@@ -175,10 +175,12 @@ class SimBench:
                 await driver.stop()
         failed = [d for d in self._drivers if d.error is not None]
         self._drivers = []
-        self.recorder.close()
-        for bus in self._buses:
-            bus.shutdown()
-        self._buses = []
+        try:
+            self.recorder.close()
+        finally:
+            for bus in self._buses:
+                bus.shutdown()
+            self._buses = []
         if failed and not self._failure_reported:
             self._failure_reported = True
             raise NodeFailedError(f"{failed[0].name} failed: {failed[0].error!r}") from failed[0].error
@@ -195,6 +197,7 @@ class SimBench:
         if seconds < 0:
             raise ConfigError("run_for needs a duration >= 0")
         await asyncio.sleep(seconds)
+        self.recorder.check()  # a recording that cannot be written ends the run (ConfigError)
         for driver in self._drivers:
             if driver.error is not None:
                 self._failure_reported = True

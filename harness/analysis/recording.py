@@ -1,20 +1,61 @@
 """Recording every frame: in memory for traces, and to a file via python-can's writers.
 
 The file format follows the extension (python-can's ``can.Logger``):
-``.log`` candump, ``.asc`` Vector ASC, ``.blf`` Vector BLF, ``.csv``...
+``.log`` candump, ``.asc`` Vector ASC, ``.blf`` Vector BLF, ``.csv``, ``.db``
+SQLite (every frame: see :class:`CompleteSqliteWriter`), ``.mf4`` ASAM MDF
+(with the optional extra ``mf4``: ``pip install 'wastegate-bench[mf4]'``).
 Frames are written with their bus timestamps (simulated time in simulated
 runs) on a fixed channel name, so that the same seed writes the same bytes.
+
+A write that fails (a full disk, a file that went away) does not stop the
+nodes: the recorder stops writing, counts the frames it could not write and
+raises :class:`~dbc.errors.ConfigError` with the reason at :meth:`close`
+(:meth:`check` raises it at once, for loops that want to stop early).
 """
 
 from __future__ import annotations
 
+import contextlib
+import time
 from pathlib import Path
 from types import TracebackType
 
 import can
+from can.io.sqlite import SqliteWriter
 
 from dbc.errors import ConfigError
 from harness.buses.frames import received_copy, well_typed
+
+
+class CompleteSqliteWriter(SqliteWriter):
+    """python-can's SQLite writer, without the loss at stop.
+
+    Its writer thread takes at most 500 frames per batch and ends after the
+    batch in which it sees the stop request, so whatever was still queued then
+    is never written (3006 of 3982 frames in one run).  :meth:`stop` here waits
+    until the thread has taken every queued frame before asking it to stop.
+    """
+
+    def stop(self) -> None:
+        while not self.buffer.empty() and self._writer_thread.is_alive():
+            time.sleep(0.005)
+        super().stop()
+
+
+def _writer(path: Path, channel: str) -> can.Listener:
+    if path.suffix.lower() == ".db":
+        return CompleteSqliteWriter(str(path))
+    return can.Logger(str(path), channel=channel)
+
+
+def _stop_broken(writer: can.Listener) -> None:
+    """Stop a writer whose file failed, and close that file even though its last flush fails too."""
+    with contextlib.suppress(OSError, ValueError):  # broken already: the first error is the one to tell
+        writer.stop()
+    file = getattr(writer, "file", None)
+    if file is not None:
+        with contextlib.suppress(OSError, ValueError):
+            file.close()  # the buffer's flush fails, the file is closed all the same
 
 
 class Recorder:
@@ -22,14 +63,21 @@ class Recorder:
 
     def __init__(self, path: Path | str | None = None, channel: str = "vcan0", keep: bool = True) -> None:
         self.frames: list[tuple[float, int, bytes]] = []
-        self.ill_typed = 0  # messages not recorded: a field not of python-can's type (frames.well_typed)
         self.keep = keep
         self.channel = channel
         self.path = Path(path) if path is not None else None
+        self.ill_typed = 0  # messages not recorded: a field not of python-can's type (frames.well_typed)
+        self.unwritten = 0  # frames not written after a write failed
+        self.error: ConfigError | None = None  # why writing stopped
         self._writer: can.Listener | None = None
         if self.path is not None:
+            if self.path.is_dir():
+                raise ConfigError(f"cannot record to {self.path}: it is a directory")
             try:
-                self._writer = can.Logger(str(self.path), channel=channel)
+                self._writer = _writer(self.path, channel)
+            except NotImplementedError as err:
+                extra = " (pip install 'wastegate-bench[mf4]')" if self.path.suffix.lower() == ".mf4" else ""
+                raise ConfigError(f"cannot record to {self.path}: {err}{extra}".replace("\n", " ")) from err
             except ValueError as err:
                 raise ConfigError(f"cannot record to {self.path}: {err}") from err
             except OSError as err:
@@ -42,16 +90,44 @@ class Recorder:
             return
         if self.keep:
             self.frames.append((msg.timestamp, msg.arbitration_id, bytes(msg.data)))
-        if self._writer is not None:
+        writer = self._writer
+        if writer is not None:
             # a copy on the log's fixed channel name, so the same seed writes the same bytes
             out = received_copy(msg, self.channel)
-            self._writer.on_message_received(out)
+            try:
+                writer.on_message_received(out)
+            except (OSError, ValueError) as err:  # ValueError: a write to a file the writer closed
+                self._failed(err)
+        elif self.error is not None:
+            self.unwritten += 1
 
-    def close(self) -> None:
-        """Flush and close the file; safe to call twice."""
+    def _failed(self, err: Exception) -> None:
+        why = err.strerror if isinstance(err, OSError) and err.strerror else str(err)
+        if self.error is None:
+            self.error = ConfigError(f"cannot record to {self.path}: {why}")
+        self.unwritten += 1
         writer, self._writer = self._writer, None
         if writer is not None:
-            writer.stop()
+            _stop_broken(writer)
+
+    def check(self) -> None:
+        """Raise the write error, if there was one."""
+        if self.error is not None:
+            raise self.error
+
+    def close(self) -> None:
+        """Flush and close the file; safe to call twice.  Raises ConfigError if any frame could not be written."""
+        writer, self._writer = self._writer, None
+        if writer is not None:
+            try:
+                writer.stop()
+            except (OSError, ValueError) as err:
+                why = err.strerror if isinstance(err, OSError) and err.strerror else str(err)
+                self.error = self.error or ConfigError(f"cannot record to {self.path}: {why}")
+                _stop_broken(writer)
+        error, self.error = self.error, None
+        if error is not None:
+            raise error
 
     def __enter__(self) -> Recorder:
         return self

@@ -107,6 +107,6 @@ def record(
     bus = open_bus(bus_spec, allow_lan_multicast=allow_lan_multicast)
     try:
         with Recorder(path, channel=log_channel_name(bus_spec), keep=False) as recorder, stop_on_signals() as flag:
-            return drain(bus, recorder.on_message, flag, duration_s)
+            return drain(bus, recorder.on_message, flag, duration_s, tick=recorder.check)  # a write error ends it
     finally:
         bus.shutdown()
