@@ -8,14 +8,32 @@ from dbc.errors import ConfigError
 from harness.analysis.trace import Trace
 
 
+def plot_format(path: Path | str) -> str:
+    """The image format ``path`` names by its extension (``png``, ``svg``, ``pdf``...); ConfigError when it
+    names none, or is a directory.  Checked before a run, so that a bad ``--plot`` costs no run."""
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"cannot write plot {path}: it is a directory")
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    formats = FigureCanvasBase.get_supported_filetypes()
+    fmt = path.suffix[1:].lower()
+    if fmt not in formats:
+        known = ", ".join(f".{f}" for f in sorted(formats))
+        what = f"extension {path.suffix!r}" if fmt else "no extension"
+        raise ConfigError(f"cannot write plot {path}: {what}; name the format ({known})")
+    return fmt
+
+
 def plot_run(trace: Trace, path: Path | str, title: str = "", t0: float = 0.0) -> Path:
-    """Write a PNG (or any matplotlib format, by extension) of a run; returns the path."""
+    """Write a PNG (or any matplotlib format, by extension) of a run to exactly ``path``; returns the path."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     path = Path(path)
+    fmt = plot_format(path)
     t_pos, pos = trace.signal("Truth_Position")
     if t_pos.size == 0:
         raise ConfigError("nothing to plot: the trace has no HIL_Truth frames")
@@ -41,8 +59,10 @@ def plot_run(trace: Trace, path: Path | str, title: str = "", t0: float = 0.0) -
     ax2.set_xlabel("time [s]")
     ax2.grid(True, alpha=0.3)
     try:
-        fig.savefig(path, dpi=110)
-    except (OSError, ValueError) as err:
+        fig.savefig(path, dpi=110, format=fmt)  # the format given: matplotlib never appends an extension
+    except OSError as err:
+        raise ConfigError(f"cannot write plot {path}: {err.strerror or err}") from err
+    except ValueError as err:
         raise ConfigError(f"cannot write plot {path}: {err}") from err
     finally:
         plt.close(fig)

@@ -58,6 +58,10 @@ def _run(args: argparse.Namespace) -> int:
             )
         kwargs["unit"] = unit
     cfg = params.load_calibration(args.calibration) if args.calibration is not None else None
+    if args.plot:
+        from harness.analysis.plot import plot_format
+
+        plot_format(args.plot)  # a plot that cannot be written is refused before the run
     result = run_scenario(args.scenario, seed=args.seed, record=args.log, ecu_config=cfg, **kwargs)
     print_result(result)
     if args.log:
