@@ -124,6 +124,8 @@ def resolve(spec: BusSpec) -> dict[str, Any]:
         if spec.interface is None:
             raise BusSetupError(f"no --bus given, and python-can's configuration: {err} ({CONFIG_HINT})") from err
         raise BusSetupError(f"bus {spec}: {err}") from err
+    except (ValueError, TypeError) as err:  # python-can's own checks of the values (port, bitrate, ...)
+        raise BusSetupError(f"bus {spec}: {err}") from err
     if config.get("interface") is None:
         raise BusSetupError(f"no --bus given and python-can has no configuration ({CONFIG_HINT})")
     return config
@@ -141,6 +143,7 @@ def open_bus(spec: str | BusSpec | None, *, allow_lan_multicast: bool = False) -
         config.setdefault("port", DEFAULT_PORT)
         config.setdefault("hop_limit", 1 if allow_lan_multicast else 0)
         config.setdefault("fd", False)
+        _check_udp_options(spec, config)
     where = f"{config['interface']}:{config.get('channel')}"
     try:
         if config["interface"] == "udp_multicast":
@@ -155,6 +158,18 @@ def open_bus(spec: str | BusSpec | None, *, allow_lan_multicast: bool = False) -
     if config["interface"] == "udp_multicast":
         _enlarge_rcvbuf(bus)
     return bus
+
+
+def _check_udp_options(spec: str | BusSpec | None, config: dict[str, Any]) -> None:
+    """One clear line for a udp_multicast option python-can would only trip over later."""
+    port = config["port"]
+    if type(port) is not int or not 0 < port < 65536:
+        raise BusSetupError(f"bus {spec}: port={port!r} is not a UDP port (1..65535)")
+    hop = config["hop_limit"]
+    if type(hop) is not int or not 0 <= hop <= 255:
+        raise BusSetupError(f"bus {spec}: hop_limit={hop!r} is not 0..255")
+    if type(config["fd"]) is not bool:
+        raise BusSetupError(f"bus {spec}: fd={config['fd']!r} is not true or false")
 
 
 def _enlarge_rcvbuf(bus: can.BusABC) -> None:
