@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 from collections.abc import Sequence
+from types import FrameType
 
 from dbc.errors import BenchError
 from harness import native
@@ -62,8 +64,53 @@ def command_names() -> list[str]:
     return list(subparsers.choices)
 
 
+# the commands that run until SIGINT/SIGTERM and install their own handlers once set up
+STOPPED_BY_SIGNAL = frozenset({"emulator", "ecu", "demand", "bench", "monitor", "record", "status", "uds"})
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class _EarlyStop(BaseException):  # not an Exception: no ``except Exception`` may swallow it
+    """SIGINT/SIGTERM before the command's own handlers were installed."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _early_stop(signum: int, frame: FrameType | None) -> None:
+    raise _EarlyStop(signum)
+
+
+def _stop_early_on_signals() -> None:
+    """For a command that stops on a signal: a signal before its own handlers are in place ends it cleanly.
+
+    A supervisor (:mod:`harness.realtime.procs`) starts children with SIGINT/SIGTERM
+    blocked, so that one sent while the interpreter starts stays pending; here the
+    handler is installed and the signals unblocked (a pending one is handled at
+    once).  Once the command installs its own handlers (``serve_node``,
+    ``stop_on_signals``), those take over.
+    """
+    for sig in _STOP_SIGNALS:
+        signal.signal(sig, _early_stop)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``wgbench`` console script."""
+    words = list(sys.argv[1:] if argv is None else argv)
+    command = next((a for a in words if not a.startswith("-")), None)
+    if argv is not None or command not in STOPPED_BY_SIGNAL:
+        return _main(words)
+    try:
+        _stop_early_on_signals()
+        return _main(words)
+    except _EarlyStop as stop:
+        print(f"wgbench {command}: stopped by {stop} before it was running", file=sys.stderr)
+        return 0
+
+
+def _main(argv: Sequence[str]) -> int:
     native.activate()
     args = build_parser().parse_args(argv)
     try:

@@ -33,6 +33,12 @@ def wgbench_argv(*args: str) -> list[str]:
     return [sys.executable, "-c", _LAUNCH, *args]
 
 
+def block_stop_signals() -> None:
+    """Block SIGINT and SIGTERM (inherited across exec; ``wgbench``'s main unblocks them once it handles them)."""
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM))
+
+
 def die_with_parent() -> None:
     """If started by a supervisor, get SIGTERM when it dies (Linux); harmless elsewhere."""
     parent = os.environ.get(PARENT_ENV)
@@ -80,7 +86,9 @@ class Supervisor:
         env = {**os.environ, PARENT_ENV: str(os.getpid())}
         try:
             for child in self.children:
-                child.proc = await asyncio.create_subprocess_exec(*child.argv, env=env)
+                # SIGINT/SIGTERM blocked until the child has its handlers (harness.cli.main unblocks them):
+                # a stop that comes while it starts is not lost, and does not kill it half set up
+                child.proc = await asyncio.create_subprocess_exec(*child.argv, env=env, preexec_fn=block_stop_signals)
                 child.waiter = asyncio.create_task(child.proc.wait(), name=f"wait-{child.name}")
                 if self.echo:
                     print(f"started {child.name} (pid {child.pid})", flush=True)
