@@ -134,3 +134,28 @@ def test_the_udp_bus_gives_what_virtual_gives(loopback_multicast: None) -> None:
     finally:
         a.shutdown()
         b.shutdown()
+
+
+def test_wgsim_passes_an_ill_typed_message_on_as_virtual_does() -> None:
+    """A broken sender's message reaches the receivers as it was (deepcopy's result), and sending never raises;
+    the receivers count it (tests/test_total.py)."""
+    got = {}
+    for interface in ("wgsim", "virtual"):
+        channel = f"contract-{next(_channels)}"
+        a = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
+        b = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
+        try:
+            msg = can.Message(arbitration_id=0x110, data=bytes(8), is_extended_id=False)
+            msg.arbitration_id = 272.0  # type: ignore[assignment]
+            msg.is_extended_id = 0  # type: ignore[assignment]
+            msg.data = b"\x01\x02"  # type: ignore[assignment]
+            a.send(msg)
+            received = b.recv(0.0)
+            assert received is not None
+            got[interface] = _slots(received)
+        finally:
+            a.shutdown()
+            b.shutdown()
+    assert got["wgsim"].pop("channel") != got["virtual"].pop("channel")  # each its own channel name
+    assert got["wgsim"] == got["virtual"]
+    assert type(got["wgsim"]["arbitration_id"]) is float and type(got["wgsim"]["data"]) is bytes

@@ -126,29 +126,46 @@ def received_copy(msg: can.Message, channel: str) -> can.Message:
     return copy
 
 
-def delivered_copy(msg: can.Message, channel: Any, timestamp: float, is_rx: bool) -> can.Message:
-    """What python-can's ``virtual`` hands each receiver: ``deepcopy(msg)`` with ``timestamp``, ``channel``
-    and ``is_rx`` set (``wgsim``'s send, :mod:`harness.buses.simbus`).
+def deliver(msg: can.Message, channel: Any, timestamp: Any, peers: list[Any], sender: Any, own: bool) -> None:
+    """``wgsim``'s send (:mod:`harness.buses.simbus`): to each of ``peers`` but ``sender`` (and to
+    ``sender`` too if ``own``), what python-can's ``virtual`` hands each receiver, appended to its ``_queue``.
 
-    Every slot is carried over as it is (FD's bit-rate switch and error state
-    indicator too) and ``data`` is a buffer of the receiver's own, of the same
-    type as the sender's.
+    That is ``deepcopy(msg)`` with ``timestamp``, ``channel`` and ``is_rx`` (false on
+    the sender's own copy) set: every slot carried over as it is (FD's bit-rate
+    switch and error state indicator too) and ``data`` a buffer of each
+    receiver's own, of the sender's type.  The slots are read and set untyped:
+    whatever a sender put in them is passed on, as ``deepcopy`` would, and
+    never raises here (the receivers check, :func:`well_typed`).
     """
-    copy: can.Message = _new(_Message)
-    copy.timestamp = timestamp
-    copy.arbitration_id = msg.arbitration_id
-    copy.is_extended_id = msg.is_extended_id
-    copy.is_remote_frame = msg.is_remote_frame
-    copy.is_error_frame = msg.is_error_frame
-    copy.channel = channel
-    copy.is_fd = msg.is_fd
-    copy.is_rx = is_rx
-    copy.bitrate_switch = msg.bitrate_switch
-    copy.error_state_indicator = msg.error_state_indicator
-    data: object = getattr(msg, "data")  # noqa: B009  (read untyped: any type is copied as deepcopy would)
-    if type(data) is bytearray:
-        copy.data = bytearray(cast(bytearray, data))
-    else:
-        setattr(copy, "data", _deepcopy(data))  # noqa: B010
-    copy.dlc = msg.dlc
-    return copy
+    src: Any = msg
+    fid = src.arbitration_id
+    ext = src.is_extended_id
+    remote = src.is_remote_frame
+    error = src.is_error_frame
+    fd = src.is_fd
+    brs = src.bitrate_switch
+    esi = src.error_state_indicator
+    data = src.data
+    dlc = src.dlc
+    plain = type(data) is bytearray
+    for peer in peers:
+        if peer is sender:
+            if not own:
+                continue
+            is_rx = False
+        else:
+            is_rx = True
+        copy: Any = _new(_Message)
+        copy.timestamp = timestamp
+        copy.arbitration_id = fid
+        copy.is_extended_id = ext
+        copy.is_remote_frame = remote
+        copy.is_error_frame = error
+        copy.channel = channel
+        copy.is_fd = fd
+        copy.is_rx = is_rx
+        copy.bitrate_switch = brs
+        copy.error_state_indicator = esi
+        copy.data = bytearray(data) if plain else _deepcopy(data)
+        copy.dlc = dlc
+        peer._queue.append(copy)

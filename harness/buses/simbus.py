@@ -10,7 +10,7 @@ send, or the sender's with ``preserve_timestamps=True``, as the bench's
 simulated-time runs open it), with two differences that matter in a
 single-threaded simulated-time loop:
 
-* a copy is :func:`harness.buses.frames.delivered_copy` (the slots set
+* a copy is made by :func:`harness.buses.frames.deliver` (the slots set
   directly, what ``deepcopy`` gives without its cost: measured, send to two
   receivers 17 us -> 3 us);
 * ``recv`` never blocks: in simulated time nothing can arrive while the only
@@ -29,7 +29,7 @@ from typing import Any, ClassVar
 
 import can
 
-from harness.buses.frames import delivered_copy
+from harness.buses.frames import deliver
 
 
 class SimBus(can.BusABC):
@@ -59,13 +59,7 @@ class SimBus(can.BusABC):
         if not self._open:
             raise can.CanOperationError("wgsim bus is shut down")
         # as virtual: a copy per receiver, stamped now unless timestamps are preserved
-        timestamp = msg.timestamp if self._preserve else time.time()
-        channel = self._channel_id
-        for peer in self._peers:
-            if peer is not self:
-                peer._queue.append(delivered_copy(msg, channel, timestamp, True))
-            elif self._own:
-                peer._queue.append(delivered_copy(msg, channel, timestamp, False))
+        deliver(msg, self._channel_id, msg.timestamp if self._preserve else time.time(), self._peers, self, self._own)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         # the hot path of every node's poll: skip BusABC's timeout loop, which
