@@ -56,6 +56,8 @@ def test_received_copy_equals_the_constructor(msg: can.Message) -> None:
         dlc=msg.dlc,
         data=bytes(msg.data),
         is_fd=msg.is_fd,
+        bitrate_switch=msg.bitrate_switch,
+        error_state_indicator=msg.error_state_indicator,
         channel="wgsim-x",
         is_rx=True,
         check=False,

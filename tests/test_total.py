@@ -224,3 +224,22 @@ def test_a_datagram_timestamp_that_is_no_number_is_refused_on_the_fast_path_too(
     assert udpwire.decode(nan, 2.0) is None
     with pytest.raises(can.CanOperationError):
         udpwire.unpack(nan, 2.0)
+
+
+@pytest.mark.parametrize("ext", [".asc", ".blf"])
+def test_the_recorder_keeps_the_fd_flags(tmp_path: Path, ext: str) -> None:
+    path = tmp_path / f"fd{ext}"
+    fd = can.Message(
+        timestamp=1.0,
+        arbitration_id=0x321,
+        data=bytes(range(12)),
+        is_fd=True,
+        bitrate_switch=True,
+        error_state_indicator=True,
+        is_extended_id=False,
+    )
+    with Recorder(path, channel="can0", keep=False) as rec:
+        rec.on_message(fd)
+    with can.LogReader(str(path)) as reader:
+        (got,) = list(reader)
+    assert got.is_fd and got.bitrate_switch and got.error_state_indicator and bytes(got.data) == bytes(range(12))

@@ -107,8 +107,8 @@ def data_frame(timestamp: float, arbitration_id: int, is_extended_id: bool, data
 def received_copy(msg: can.Message, channel: str) -> can.Message:
     """The copy of a sent frame that receivers get: ``can.Message`` of its fields on ``channel``, ``is_rx``.
 
-    As the constructor: a remote frame carries no data; bit-rate switch and
-    error state indicator are not carried over.
+    As the constructor: a remote frame carries no data.  An FD frame keeps its
+    bit-rate switch and error state indicator (a log records them).
     """
     copy: can.Message = _new(_Message)
     copy.timestamp = msg.timestamp
@@ -119,8 +119,8 @@ def received_copy(msg: can.Message, channel: str) -> can.Message:
     copy.channel = channel
     copy.is_fd = msg.is_fd
     copy.is_rx = True
-    copy.bitrate_switch = False
-    copy.error_state_indicator = False
+    copy.bitrate_switch = msg.bitrate_switch
+    copy.error_state_indicator = msg.error_state_indicator
     copy.data = bytearray() if remote else bytearray(msg.data)
     copy.dlc = msg.dlc
     return copy
