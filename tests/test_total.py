@@ -164,16 +164,19 @@ def test_the_drain_counts_ill_typed_messages_and_never_raises() -> None:
 def test_the_recorder_leaves_ill_typed_messages_out_and_writes_the_rest(tmp_path: Path, ext: str) -> None:
     path = tmp_path / f"x{ext}"
     good = can.Message(timestamp=1.0, arbitration_id=COMMAND, data=bytes(8), is_extended_id=False)
+    good_bytes = can.Message(timestamp=1.5, arbitration_id=COMMAND, data=bytes(8), is_extended_id=False)
+    good_bytes.data = b"\x01" * 8  # type: ignore[assignment]  # bytes, not bytearray: still a frame
     bad = _ill_typed_messages()
     odd = can.Message(timestamp=1.0, arbitration_id=COMMAND, data=bytes(8), is_extended_id=False)
     odd.dlc = -1  # a value python-can's check refuses, set afterwards
     with Recorder(path, channel="can0", keep=True) as rec:
-        for msg in [*bad, odd, good]:
+        for msg in [*bad, odd, good, good_bytes]:
             rec.on_message(msg)
-    assert rec.ill_typed == len(bad) + 1 and len(rec.frames) == 1
+    assert rec.ill_typed == len(bad) + 1 and len(rec.frames) == 2
     with can.LogReader(str(path)) as reader:
         read = list(reader)
-    assert [m.arbitration_id for m in read] == [COMMAND]
+    assert [m.arbitration_id for m in read] == [COMMAND, COMMAND]
+    assert bytes(read[1].data) == b"\x01" * 8
 
 
 def test_the_monitor_counts_ill_typed_messages() -> None:
@@ -243,3 +246,18 @@ def test_the_recorder_keeps_the_fd_flags(tmp_path: Path, ext: str) -> None:
     with can.LogReader(str(path)) as reader:
         (got,) = list(reader)
     assert got.is_fd and got.bitrate_switch and got.error_state_indicator and bytes(got.data) == bytes(range(12))
+
+
+def test_a_frame_a_log_format_cannot_hold_is_counted_and_the_rest_written(tmp_path: Path) -> None:
+    path = tmp_path / "order.blf"
+    later = can.Message(timestamp=100.0, arbitration_id=COMMAND, data=bytes(8), is_extended_id=False)
+    earlier = can.Message(timestamp=1.0, arbitration_id=COMMAND, data=bytes(8), is_extended_id=False)
+    huge = can.Message(timestamp=1.0, arbitration_id=COMMAND, data=bytes(8), is_extended_id=False)
+    huge.timestamp = 2**64 - 1  # type: ignore[assignment]
+    with Recorder(path, channel="can0", keep=False) as rec:
+        for msg in (later, earlier, huge, later):
+            rec.on_message(msg)
+    assert rec.ill_typed == 1  # the timestamp no log can hold
+    with can.LogReader(str(path)) as reader:
+        n = len(list(reader))
+    assert n + rec.unwritable == 3

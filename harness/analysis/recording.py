@@ -68,6 +68,7 @@ class Recorder:
         self.path = Path(path) if path is not None else None
         self.ill_typed = 0  # messages not recorded: a field not of python-can's type (frames.well_typed)
         self.unwritten = 0  # frames not written after a write failed
+        self.unwritable = 0  # frames the writer refused (a value its format cannot hold), counted and left out
         self.error: ConfigError | None = None  # why writing stopped
         self._writer: can.Listener | None = None
         if self.path is not None:
@@ -96,8 +97,10 @@ class Recorder:
             out = received_copy(msg, self.channel)
             try:
                 writer.on_message_received(out)
-            except (OSError, ValueError) as err:  # ValueError: a write to a file the writer closed
+            except OSError as err:  # the file: nothing more can be written
                 self._failed(err)
+            except Exception:  # this frame: a value the format cannot hold (e.g. a BLF time before the first)
+                self.unwritable += 1
         elif self.error is not None:
             self.unwritten += 1
 

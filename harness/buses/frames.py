@@ -17,6 +17,7 @@ from typing import Any, cast
 
 import can
 
+MAX_TIMESTAMP = 4294967296.0  # s: 2**32, past every wall clock and simulated time the bench sees
 _new = object.__new__
 _Message = can.Message
 
@@ -42,7 +43,8 @@ SLOTS = frozenset(
 def well_typed(msg: object) -> bool:
     """Whether ``msg`` has python-can's types where the bench reads it: an ``int`` ID (no bool), bool
     flags, bytes-like data of at most 64 bytes, an ``int`` DLC and a finite float (or int) timestamp;
-    and the ranges of python-can's own check (ID within 11 or 29 bits, DLC 0..64, timestamp >= 0).
+    and the ranges of python-can's own check (ID within 11 or 29 bits, DLC 0..64, timestamp >= 0), the
+    timestamp below 2**32 s (the year 2106: what every log format can hold).
 
     A Message is built from anything (python-can's ``check=True`` checks values, not
     types: ``arbitration_id=272.0`` passes); a consumer that relies on the declared
@@ -76,8 +78,8 @@ def well_typed(msg: object) -> bool:
     if len(cast("bytes | bytearray", data)) > 64:
         return False
     if type(ts) is float:
-        return math.isfinite(cast(float, ts)) and cast(float, ts) >= 0.0
-    return type(ts) is int and cast(int, ts) >= 0
+        return math.isfinite(cast(float, ts)) and 0.0 <= cast(float, ts) < MAX_TIMESTAMP
+    return type(ts) is int and 0 <= cast(int, ts) < MAX_TIMESTAMP
 
 
 def tx_frame(timestamp: float, arbitration_id: int, data: bytes | bytearray) -> can.Message:
@@ -121,7 +123,8 @@ def received_copy(msg: can.Message, channel: str) -> can.Message:
     copy.is_rx = True
     copy.bitrate_switch = msg.bitrate_switch
     copy.error_state_indicator = msg.error_state_indicator
-    copy.data = bytearray() if remote else bytearray(msg.data)
+    data: object = getattr(msg, "data")  # noqa: B009  (untyped: bytes data is well typed too, see well_typed)
+    copy.data = bytearray() if remote else bytearray(cast("bytes | bytearray", data))
     copy.dlc = msg.dlc
     return copy
 

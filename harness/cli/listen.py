@@ -47,7 +47,9 @@ def _record(args: argparse.Namespace) -> int:
     bus = BusOptions.from_namespace(args)
     die_with_parent()
     stats = record(args.path, bus.spec, duration_s=args.duration, allow_lan_multicast=bus.allow_lan_multicast)
-    print(f"record: {stats.frames} frames to {args.path}" + (f" ({stats.bad} undecodable)" if stats.bad else ""))
+    notes = [f"{stats.bad} undecodable"] if stats.bad else []
+    notes += [f"{stats.not_recorded} not recordable, left out"] if stats.not_recorded else []
+    print(f"record: {stats.frames} frames to {args.path}" + (f" ({', '.join(notes)})" if notes else ""))
     return 0
 
 

@@ -55,6 +55,7 @@ class DrainStats:
 
     frames: int = 0
     bad: int = 0  # datagrams the interface could not turn into a frame
+    not_recorded: int = 0  # frames the log could not hold (ill-typed, or a value its format cannot store)
 
 
 def drain(
@@ -107,6 +108,8 @@ def record(
     bus = open_bus(bus_spec, allow_lan_multicast=allow_lan_multicast)
     try:
         with Recorder(path, channel=log_channel_name(bus_spec), keep=False) as recorder, stop_on_signals() as flag:
-            return drain(bus, recorder.on_message, flag, duration_s, tick=recorder.check)  # a write error ends it
+            stats = drain(bus, recorder.on_message, flag, duration_s, tick=recorder.check)  # a write error ends it
+            stats.not_recorded = recorder.ill_typed + recorder.unwritable
+            return stats
     finally:
         bus.shutdown()
