@@ -149,7 +149,7 @@ class SimBench:
         self.ecu = wiring.ecu_step(codec, self.ecu_config)
         self.vehicle = wiring.vehicle_step(codec)
         self.vehicle.set_engine(*self._engine0)
-        taps = {"vehicle": self.recorder.on_message}
+        taps = {"vehicle": self.recorder.on_frame}  # a port's tap sees only frames its drain checked
         self.nodes = {
             step.name: wiring.node_for(step, clock, self._bus(channel), codec, realtime=False, tap=taps.get(step.name))
             for step in (self.emulator, self.ecu, self.vehicle)

@@ -89,6 +89,10 @@ class Recorder:
         if not well_typed(msg):
             self.ill_typed += 1
             return
+        self.on_frame(msg)
+
+    def on_frame(self, msg: can.Message) -> None:
+        """Record one frame already known to be well typed (a bus port's tap: its drain checked it)."""
         if self.keep:
             self.frames.append((msg.timestamp, msg.arbitration_id, bytes(msg.data)))
         writer = self._writer

@@ -50,36 +50,37 @@ def well_typed(msg: object) -> bool:
     types: ``arbitration_id=272.0`` passes); a consumer that relies on the declared
     types -- compiled code, a log writer -- asks this first.  Never raises.
     """
-    try:
-        fid: object = getattr(msg, "arbitration_id")  # noqa: B009
-        data: object = getattr(msg, "data")  # noqa: B009
-        dlc: object = getattr(msg, "dlc")  # noqa: B009
-        ts: object = getattr(msg, "timestamp")  # noqa: B009
-        flags: tuple[object, ...] = (
-            getattr(msg, "is_extended_id"),  # noqa: B009
-            getattr(msg, "is_remote_frame"),  # noqa: B009
-            getattr(msg, "is_error_frame"),  # noqa: B009
-            getattr(msg, "is_fd"),  # noqa: B009
-            getattr(msg, "bitrate_switch"),  # noqa: B009
-            getattr(msg, "error_state_indicator"),  # noqa: B009
-            getattr(msg, "is_rx"),  # noqa: B009
-        )
-    except AttributeError:
-        return False
+    fid: object = getattr(msg, "arbitration_id", None)
+    dlc: object = getattr(msg, "dlc", None)
     if type(fid) is not int or type(dlc) is not int:
         return False
-    if type(data) is not bytearray and type(data) is not bytes:
+    data: object = getattr(msg, "data", None)
+    if type(data) is bytearray:
+        n = len(cast(bytearray, data))
+    elif type(data) is bytes:
+        n = len(cast(bytes, data))
+    else:
         return False
-    if not all(f is True or f is False for f in flags):
+    ext: object = getattr(msg, "is_extended_id", None)
+    if not (ext is False or ext is True) or not _flag(msg, "is_remote_frame") or not _flag(msg, "is_error_frame"):
+        return False
+    if not _flag(msg, "is_fd") or not _flag(msg, "bitrate_switch") or not _flag(msg, "error_state_indicator"):
+        return False
+    if not _flag(msg, "is_rx"):
         return False
     ident = cast(int, fid)
-    if not 0 <= ident < (0x20000000 if flags[0] else 0x800) or not 0 <= cast(int, dlc) <= 64:
+    if not 0 <= ident < (0x20000000 if ext is True else 0x800) or not 0 <= cast(int, dlc) <= 64 or n > 64:
         return False
-    if len(cast("bytes | bytearray", data)) > 64:
-        return False
+    ts: object = getattr(msg, "timestamp", None)
     if type(ts) is float:
         return math.isfinite(cast(float, ts)) and 0.0 <= cast(float, ts) < MAX_TIMESTAMP
     return type(ts) is int and 0 <= cast(int, ts) < MAX_TIMESTAMP
+
+
+def _flag(msg: object, name: str) -> bool:
+    """Whether the attribute ``name`` of ``msg`` is a bool."""
+    value: object = getattr(msg, name, None)
+    return value is True or value is False
 
 
 def tx_frame(timestamp: float, arbitration_id: int, data: bytes | bytearray) -> can.Message:
