@@ -149,7 +149,7 @@ class SimBench:
         self.ecu = wiring.ecu_step(codec, self.ecu_config)
         self.vehicle = wiring.vehicle_step(codec)
         self.vehicle.set_engine(*self._engine0)
-        taps = {"vehicle": self.recorder.on_message}
+        taps = {"vehicle": self.recorder.on_frame}  # a port's tap sees only frames its drain checked
         self.nodes = {
             step.name: wiring.node_for(step, clock, self._bus(channel), codec, realtime=False, tap=taps.get(step.name))
             for step in (self.emulator, self.ecu, self.vehicle)
@@ -175,10 +175,12 @@ class SimBench:
                 await driver.stop()
         failed = [d for d in self._drivers if d.error is not None]
         self._drivers = []
-        self.recorder.close()
-        for bus in self._buses:
-            bus.shutdown()
-        self._buses = []
+        try:
+            self.recorder.close()
+        finally:
+            for bus in self._buses:
+                bus.shutdown()
+            self._buses = []
         if failed and not self._failure_reported:
             self._failure_reported = True
             raise NodeFailedError(f"{failed[0].name} failed: {failed[0].error!r}") from failed[0].error
@@ -195,6 +197,7 @@ class SimBench:
         if seconds < 0:
             raise ConfigError("run_for needs a duration >= 0")
         await asyncio.sleep(seconds)
+        self.recorder.check()  # a recording that cannot be written ends the run (ConfigError)
         for driver in self._drivers:
             if driver.error is not None:
                 self._failure_reported = True

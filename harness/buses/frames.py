@@ -11,8 +11,13 @@ reader -- sees no difference.
 
 from __future__ import annotations
 
+import math
+from copy import deepcopy as _deepcopy
+from typing import Any, cast
+
 import can
 
+MAX_TIMESTAMP = 4294967296.0  # s: 2**32, past every wall clock and simulated time the bench sees
 _new = object.__new__
 _Message = can.Message
 
@@ -33,6 +38,49 @@ SLOTS = frozenset(
         "dlc",
     }
 )
+
+
+def well_typed(msg: object) -> bool:
+    """Whether ``msg`` has python-can's types where the bench reads it: an ``int`` ID (no bool), bool
+    flags, bytes-like data of at most 64 bytes, an ``int`` DLC and a finite float (or int) timestamp;
+    and the ranges of python-can's own check (ID within 11 or 29 bits, DLC 0..64, timestamp >= 0), the
+    timestamp below 2**32 s (the year 2106: what every log format can hold).
+
+    A Message is built from anything (python-can's ``check=True`` checks values, not
+    types: ``arbitration_id=272.0`` passes); a consumer that relies on the declared
+    types -- compiled code, a log writer -- asks this first.  Never raises.
+    """
+    fid: object = getattr(msg, "arbitration_id", None)
+    dlc: object = getattr(msg, "dlc", None)
+    if type(fid) is not int or type(dlc) is not int:
+        return False
+    data: object = getattr(msg, "data", None)
+    if type(data) is bytearray:
+        n = len(cast(bytearray, data))
+    elif type(data) is bytes:
+        n = len(cast(bytes, data))
+    else:
+        return False
+    ext: object = getattr(msg, "is_extended_id", None)
+    if not (ext is False or ext is True) or not _flag(msg, "is_remote_frame") or not _flag(msg, "is_error_frame"):
+        return False
+    if not _flag(msg, "is_fd") or not _flag(msg, "bitrate_switch") or not _flag(msg, "error_state_indicator"):
+        return False
+    if not _flag(msg, "is_rx"):
+        return False
+    ident = cast(int, fid)
+    if not 0 <= ident < (0x20000000 if ext is True else 0x800) or not 0 <= cast(int, dlc) <= 64 or n > 64:
+        return False
+    ts: object = getattr(msg, "timestamp", None)
+    if type(ts) is float:
+        return math.isfinite(cast(float, ts)) and 0.0 <= cast(float, ts) < MAX_TIMESTAMP
+    return type(ts) is int and 0 <= cast(int, ts) < MAX_TIMESTAMP
+
+
+def _flag(msg: object, name: str) -> bool:
+    """Whether the attribute ``name`` of ``msg`` is a bool."""
+    value: object = getattr(msg, name, None)
+    return value is True or value is False
 
 
 def tx_frame(timestamp: float, arbitration_id: int, data: bytes | bytearray) -> can.Message:
@@ -62,8 +110,8 @@ def data_frame(timestamp: float, arbitration_id: int, is_extended_id: bool, data
 def received_copy(msg: can.Message, channel: str) -> can.Message:
     """The copy of a sent frame that receivers get: ``can.Message`` of its fields on ``channel``, ``is_rx``.
 
-    As the constructor: a remote frame carries no data; bit-rate switch and
-    error state indicator are not carried over.
+    As the constructor: a remote frame carries no data.  An FD frame keeps its
+    bit-rate switch and error state indicator (a log records them).
     """
     copy: can.Message = _new(_Message)
     copy.timestamp = msg.timestamp
@@ -74,8 +122,54 @@ def received_copy(msg: can.Message, channel: str) -> can.Message:
     copy.channel = channel
     copy.is_fd = msg.is_fd
     copy.is_rx = True
-    copy.bitrate_switch = False
-    copy.error_state_indicator = False
-    copy.data = bytearray() if remote else bytearray(msg.data)
+    copy.bitrate_switch = msg.bitrate_switch
+    copy.error_state_indicator = msg.error_state_indicator
+    data: object = getattr(msg, "data")  # noqa: B009  (untyped: bytes data is well typed too, see well_typed)
+    copy.data = bytearray() if remote else bytearray(cast("bytes | bytearray", data))
     copy.dlc = msg.dlc
     return copy
+
+
+def deliver(msg: can.Message, channel: Any, timestamp: Any, peers: list[Any], sender: Any, own: bool) -> None:
+    """``wgsim``'s send (:mod:`harness.buses.simbus`): to each of ``peers`` but ``sender`` (and to
+    ``sender`` too if ``own``), what python-can's ``virtual`` hands each receiver, appended to its ``_queue``.
+
+    That is ``deepcopy(msg)`` with ``timestamp``, ``channel`` and ``is_rx`` (false on
+    the sender's own copy) set: every slot carried over as it is (FD's bit-rate
+    switch and error state indicator too) and ``data`` a buffer of each
+    receiver's own, of the sender's type.  The slots are read and set untyped:
+    whatever a sender put in them is passed on, as ``deepcopy`` would, and
+    never raises here (the receivers check, :func:`well_typed`).
+    """
+    src: Any = msg
+    fid = src.arbitration_id
+    ext = src.is_extended_id
+    remote = src.is_remote_frame
+    error = src.is_error_frame
+    fd = src.is_fd
+    brs = src.bitrate_switch
+    esi = src.error_state_indicator
+    data = src.data
+    dlc = src.dlc
+    plain = type(data) is bytearray
+    for peer in peers:
+        if peer is sender:
+            if not own:
+                continue
+            is_rx = False
+        else:
+            is_rx = True
+        copy: Any = _new(_Message)
+        copy.timestamp = timestamp
+        copy.arbitration_id = fid
+        copy.is_extended_id = ext
+        copy.is_remote_frame = remote
+        copy.is_error_frame = error
+        copy.channel = channel
+        copy.is_fd = fd
+        copy.is_rx = is_rx
+        copy.bitrate_switch = brs
+        copy.error_state_indicator = esi
+        copy.data = bytearray(data) if plain else _deepcopy(data)
+        copy.dlc = dlc
+        peer._queue.append(copy)
