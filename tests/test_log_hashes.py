@@ -7,6 +7,11 @@ a change of behaviour changes them on purpose, and then the file is
 regenerated with ``python tests/test_log_hashes.py`` and the reason goes in
 the commit.  Both the pure-Python and the compiled path are checked, each in
 a process of its own.
+
+``tests/data/log_hashes_30d0d44_without_rxstats.json`` holds the same logs as
+the code before the redesign (30d0d44) wrote them, less their ECU_RxStats
+frames, whose layout changed on purpose later (counters that wrap instead of
+saturating): every other frame of every log must still be what it was.
 """
 
 from __future__ import annotations
@@ -22,12 +27,25 @@ from pathlib import Path
 import pytest
 
 DATA = Path(__file__).resolve().parent / "data" / "log_hashes.json"
+# the same logs as the code before the redesign (30d0d44) wrote them, without their ECU_RxStats frames (0x330),
+# whose layout changed on purpose afterwards (counters that wrap): every other frame must still be the same
+BEFORE_REDESIGN = DATA.with_name("log_hashes_30d0d44_without_rxstats.json")
+RXSTATS = b" 330#"
+
+
+def without_rxstats(log: bytes) -> str:
+    """SHA-256 of a candump log without its ECU_RxStats lines."""
+    return hashlib.sha256(b"".join(line for line in log.splitlines(keepends=True) if RXSTATS not in line)).hexdigest()
+
+
 SCENARIOS = ("fig14", "fig15", "fig16", "fig17-da", "fig11")
 SEEDS = (1, 3)
 
 
-def record_logs(out: Path) -> dict[str, str]:
-    """Run every scenario and fault case of the set into ``out``; their SHA-256 by log name."""
+def record_logs(out: Path, filtered: dict[str, str] | None = None) -> dict[str, str]:
+    """Run every scenario and fault case of the set into ``out``; their SHA-256 by log name.
+
+    ``filtered`` gets the SHA-256 of each log without its ECU_RxStats frames."""
     from harness.experiments.faultmatrix import CASES, run_case
     from harness.experiments.scenarios import run_scenario
 
@@ -37,10 +55,14 @@ def record_logs(out: Path) -> dict[str, str]:
             path = out / f"{name}-s{seed}.log"
             run_scenario(name, seed=seed, record=path)
             hashes[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
+            if filtered is not None:
+                filtered[path.name] = without_rxstats(path.read_bytes())
     for i, case in enumerate(CASES):
         path = out / f"fault{i:02d}-s1.log"
         run_case(case, seed=1, record=path)
         hashes[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
+        if filtered is not None:
+            filtered[path.name] = without_rxstats(path.read_bytes())
     return hashes
 
 
@@ -58,14 +80,18 @@ def test_logs_are_byte_identical_to_the_recorded_ones(pure: bool, tmp_path: Path
         check=False,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    *_, mode, payload = proc.stdout.strip().splitlines()
+    *_, mode, payload, payload_filtered = proc.stdout.strip().splitlines()
     if not pure and not mode.startswith("compiled"):
         pytest.skip(f"the compiled build is not usable here: {mode}")
-    got = json.loads(payload)
+    got, got_filtered = json.loads(payload), json.loads(payload_filtered)
     expected = json.loads(DATA.read_text())
     assert sorted(got) == sorted(expected)
     changed = sorted(name for name in expected if got[name] != expected[name])
     assert changed == [], f"{mode}: logs differ from tests/data/log_hashes.json: {changed}"
+    before = json.loads(BEFORE_REDESIGN.read_text())
+    assert sorted(got_filtered) == sorted(before)
+    changed = sorted(name for name in before if got_filtered[name] != before[name])
+    assert changed == [], f"{mode}: frames other than ECU_RxStats differ from the code before the redesign: {changed}"
 
 
 def _main(argv: list[str]) -> None:
@@ -73,9 +99,11 @@ def _main(argv: list[str]) -> None:
 
     native.activate()
     if argv[:1] == ["--print"]:
-        hashes = record_logs(Path(argv[1]))
+        filtered: dict[str, str] = {}
+        hashes = record_logs(Path(argv[1]), filtered)
         print(native.status())
         print(json.dumps(hashes, sort_keys=True))
+        print(json.dumps(filtered, sort_keys=True))
         return
     with tempfile.TemporaryDirectory() as tmp:
         DATA.write_text(json.dumps(record_logs(Path(tmp)), indent=1, sort_keys=True) + "\n")
