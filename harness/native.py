@@ -29,6 +29,8 @@ on its own and it can run before any bench module is imported.
 
 from __future__ import annotations
 
+import copyreg
+import dataclasses
 import hashlib
 import importlib.abc
 import importlib.machinery
@@ -128,7 +130,45 @@ class _NativeFinder(importlib.abc.MetaPathFinder):
         file = self.paths.get(fullname)
         if file is None:
             return None
-        return importlib.util.spec_from_file_location(fullname, file)
+        spec = importlib.util.spec_from_file_location(fullname, file)
+        if spec is not None and spec.loader is not None:
+            spec.loader = _PicklingLoader(spec.loader)
+        return spec
+
+
+def _rebuild(cls: type, kwargs: dict[str, object]) -> object:
+    """Unpickle a compiled dataclass through its constructor."""
+    return cls(**kwargs)
+
+
+def _reduce_dataclass(obj: object) -> tuple[object, tuple[type, dict[str, object]]]:
+    kwargs = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.init}  # type: ignore[arg-type]
+    return _rebuild, (type(obj), kwargs)
+
+
+class _PicklingLoader(importlib.abc.Loader):
+    """Loads a compiled module, then makes its dataclasses picklable.
+
+    A compiled frozen dataclass cannot be unpickled the default way (the
+    pickle protocol assigns its fields one by one, which a frozen class
+    refuses); rebuilt through its constructor, it goes to worker processes
+    like the pure one does.
+    """
+
+    def __init__(self, loader: importlib.abc.Loader) -> None:
+        self.loader = loader
+
+    def create_module(self, spec: importlib.machinery.ModuleSpec) -> ModuleType | None:
+        return self.loader.create_module(spec)
+
+    def exec_module(self, module: ModuleType) -> None:
+        self.loader.exec_module(module)
+        # a compiled module can initialise the others it imports without this loader: look at all of them
+        for name in _state.get("modules", ()):  # type: ignore[attr-defined]
+            loaded = sys.modules.get(name)
+            for value in list(vars(loaded).values()) if loaded is not None else ():
+                if isinstance(value, type) and value.__module__ == name and dataclasses.is_dataclass(value):
+                    copyreg.pickle(value, _reduce_dataclass)  # type: ignore[arg-type]
 
 
 _state: dict[str, object] = {}
@@ -154,6 +194,7 @@ def activate(native_dir: Path = NATIVE_DIR) -> bool:
         paths = {m: extension_path(m, native_dir) for m in modules}
         paths[f"{group}__mypyc"] = native_dir / f"{group}__mypyc{ext_suffix()}"
         finder = _NativeFinder(paths)
+        _state["modules"] = modules
         sys.meta_path.insert(0, finder)
         try:  # the shared library holds all the compiled code: it must load, or none of it is used
             importlib.import_module(f"{group}__mypyc")

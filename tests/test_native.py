@@ -198,3 +198,21 @@ def test_activate_refuses_after_a_pure_import_and_says_why() -> None:
     ok, line = _fresh(code).splitlines()
     assert ok == "False"
     assert line == "pure Python (dbc.e2e was imported before the compiled modules were enabled)"  # codec imports e2e
+
+
+def test_units_and_calibrations_go_to_worker_processes_compiled_or_pure() -> None:
+    """``verify --jobs``/sweeps pickle units and calibrations: compiled frozen dataclasses must survive it."""
+    code = (
+        "from harness import native; native.activate()\n"
+        "import pickle\n"
+        "from ecu.app import EcuConfig\n"
+        "from emulator.unit import draw_unit\n"
+        "from harness.experiments.verify import verify\n"
+        "u, c = draw_unit(3), EcuConfig()\n"
+        "assert pickle.loads(pickle.dumps(u)) == u and pickle.loads(pickle.dumps(c)) == c\n"
+        "pop = verify(None, 2, jobs=2)\n"
+        "print(len(pop.units), bool(native.compiled_modules()))\n"
+    )
+    n, compiled = _fresh(code).split()
+    assert n == "2"
+    assert compiled == str(native.check()[0])
