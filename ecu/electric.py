@@ -93,6 +93,11 @@ class ElectricControllerParams:
     duty_min: float = 0.0
     duty_max: float = 100.0
     observer: str = "scalar"
+    # reference trajectory (2-DOF): the demand shaped by a critically damped second order of
+    # this natural frequency, speed capped at ref_speed_max_pct_s, with speed and acceleration
+    # fed forward through the model; None: the demand steps straight into the LQR (eq. 12)
+    ref_wn: float | None = None
+    ref_speed_max_pct_s: float = 600.0
     soft_landing: SoftLandingParams | None = field(default_factory=SoftLandingParams)
     tightening: TighteningParams | None = field(default_factory=TighteningParams)
 
@@ -137,6 +142,13 @@ class ElectricController:
         self.landing = 0  # stop soft-landing acts at: +1 closed, -1 open, 0 none
         self.hold_pct = 50.0  # holding value on the seat, PWM % (tightening acts beyond it)
         self._f_open: float | None = None  # opening force met by the last landing, % PWM
+        # reference trajectory: position, speed, acceleration now; the positions and speeds it
+        # had, newest last (the feedback compares the valve with where the trajectory was one
+        # dead time ago, since the feed-forward sent then acts now)
+        self.r_pct = 0.0
+        self.r_speed = 0.0
+        self.r_acc = 0.0
+        self._r_hist: deque[tuple[float, float]] = deque(maxlen=p.delay_steps + 1)
 
     def reset(self, position_pct: float) -> None:
         """(Re)start the observer at a measured position, speed zero, integral cleared."""
@@ -157,6 +169,26 @@ class ElectricController:
         self.phase = SeatPhase.OFF
         self.landing = 0
         self._f_open = None
+        self.r_pct, self.r_speed, self.r_acc = position_pct, 0.0, 0.0
+        self._r_hist.clear()
+
+    def _trajectory(self, demand_pct: float) -> tuple[float, float, float]:
+        """Advance the reference one sample; (position, speed) one dead time ago, feed-forward now."""
+        p = self.p
+        wn = p.ref_wn
+        assert wn is not None
+        vmax = p.ref_speed_max_pct_s
+        v_target = 0.5 * wn * (demand_pct - self.r_pct)
+        v_target = vmax if v_target > vmax else (-vmax if v_target < -vmax else v_target)
+        a = 2.0 * wn * (v_target - self.r_speed)
+        self.r_pct += p.Ts * (self.r_speed + 0.5 * p.Ts * a)
+        self.r_speed += p.Ts * a
+        self.r_acc = a
+        hist = self._r_hist
+        hist.append((self.r_pct, self.r_speed))
+        r_then, v_then = hist[0]
+        u_ff = (self.r_speed + p.T_motor * a) / p.K_motor
+        return r_then, v_then, u_ff
 
     def _new_history(self) -> deque[float]:
         # commands sent, newest last: the dead time plus the longest measurement lag
@@ -222,6 +254,13 @@ class ElectricController:
             if sl is not None and not sl.band_pct < ref < 100.0 - sl.band_pct:
                 landing = landing_stop(sl, x2, x1, v, ref)
         self.phase, self.landing = phase, landing
+        v_ref, u_ff = 0.0, 0.0
+        if p.ref_wn is not None:
+            if tp is None:
+                ref, v_ref, u_ff = self._trajectory(ref)
+            else:  # onto the seat: tightening's own phases
+                self.r_pct, self.r_speed, self.r_acc = x2, 0.0, 0.0
+                self._r_hist.clear()
         e = ref - x2
         # The integral and the friction feed-forward see the error of the estimate consistent
         # with the measurement (d samples back): at rest the prediction to now carries the
@@ -230,11 +269,11 @@ class ElectricController:
         if tp is not None and phase is SeatPhase.APPROACH:
             # drive onto the seat at full speed; the integrator must not see this error
             return self._output(obs, -tp.approach_drive_pct, u_lo, u_hi, e_lag, integrate=False)
-        u = self.l2 * e - self.l1 * x1 - self.li * self.xi
+        u = self.l2 * e - self.l1 * (x1 - v_ref) - self.li * self.xi + u_ff
         if p.friction_ff_pct:
             # the friction to overcome acts against the motion the error asks
             # for; ramped, not sign(e), so sensor noise at rest cannot toggle it
-            ramp = e_lag / p.friction_ff_band_pct
+            ramp = e_lag / p.friction_ff_band_pct + v_ref / p.rest_speed_pct_s
             ramp = 1.0 if ramp > 1.0 else (-1.0 if ramp < -1.0 else ramp)
             u += ramp * p.friction_ff_pct * (1.0 if self.l2 > 0.0 else -1.0)
         if tp is not None and phase is SeatPhase.SEATED:
@@ -317,4 +356,6 @@ class ElectricController:
         x1, x2 = obs.update(measured_pct)
         self.x1, self.x2 = self._now(x1, x2) if self._d else (x1, x2)
         self.u = duty_pct - 50.0
+        self.r_pct, self.r_speed, self.r_acc = self.x2, 0.0, 0.0  # closed loop resumes from here
+        self._r_hist.clear()
         self._predict(obs, self.u)

@@ -144,3 +144,21 @@ def test_cli_run_with_unit_and_calibration_files(capsys: pytest.CaptureFixture[s
 def test_cli_rejects_a_vacuum_unit_for_an_electric_scenario(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["run", "fig14", "--unit", str(params.shipped("vacuum-nominal.toml"))]) == 1
     assert "vacuum unit" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("index", [13, 16])
+def test_reference_trajectory_keeps_small_steps_from_overshooting_off_design(index: int) -> None:
+    """Units of the verify population that differ from the design (13: dead time 23.7 ms against the
+    20 ms designed for; 16: K x1.26, T x1.30): the shipped calibration's reference trajectory holds the
+    small steps at 3000 rpm within 5 % overshoot (measured 0.0-2.5 %); the same calibration with the
+    demand stepped straight into the LQR overshoots them (measured 18.6-23.0 % on the way back)."""
+    unit = draw_population(index + 1, seed=0)[index]
+    shipped = params.load_calibration(params.shipped("ecu-electric.toml"))
+    assert isinstance(shipped.controller_params, ElectricControllerParams)
+    assert shipped.controller_params.ref_wn is not None
+    no_traj = dataclasses.replace(shipped.controller_params, ref_wn=None)
+    stepped = dataclasses.replace(shipped, controller_params=no_traj)
+    with_traj = run_scenario("small3000", seed=index, ecu_config=shipped, unit=unit)
+    without = run_scenario("small3000", seed=index, ecu_config=stepped, unit=unit)
+    assert [s.metrics.overshoot_pct <= 5.0 for s in with_traj.steps] == [True, True]
+    assert max(s.metrics.overshoot_pct for s in without.steps) > 8.0

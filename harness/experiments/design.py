@@ -7,7 +7,11 @@ dead time as whole samples known to the observer, the LQR weights and the
 Kalman covariances kept at their design values (the paper's reasoning, q2 >>
 q1; they are chosen for the structure, not for one unit), the friction
 feed-forward from the identified Coulomb friction, and the constants of the
-features that depend on the plant: the soft-landing look-ahead (dead time +
+reference trajectory (two degrees of freedom: the demand shaped by a critically
+damped second order of ``REF_WN``, its speed and acceleration fed forward
+through the model, so that the LQR only corrects what the model misses -- on
+a population of units that differ from the model this is what keeps small steps
+from overshooting), and the constants of the features that depend on the plant: the soft-landing look-ahead (dead time +
 time constant) and the end-stop find's feed-forward gain, friction and
 look-ahead (dead time + time constant + half its speed window).
 
@@ -26,6 +30,8 @@ from ecu.autofind import AutoFindParams
 from ecu.electric import ElectricControllerParams
 from ecu.softlanding import SoftLandingParams
 from harness.nodes.params import Model
+
+REF_WN = 40.0  # rad/s: 2 % of a step in 0.15 s plus the dead time, within fig. 14's 0.3 s
 
 
 def design(model: Model, base: EcuConfig | None = None) -> EcuConfig:
@@ -46,6 +52,7 @@ def design(model: Model, base: EcuConfig | None = None) -> EcuConfig:
         T_motor=T,
         delay_steps=delay,
         friction_ff_pct=friction,
+        ref_wn=REF_WN,
         soft_landing=soft if ctl.soft_landing is not None else None,
     )
     af = base.autofind or AutoFindParams()

@@ -166,6 +166,8 @@ RANGES: dict[type, dict[str, Range]] = {
         "friction_ff_pct": (0.0, 20.0, "% PWM"),
         "friction_ff_band_pct": (0.0, 10.0, "%"),
         "delay_steps": (0, 200, "samples"),
+        "ref_wn": (1.0, 1000.0, "rad/s"),
+        "ref_speed_max_pct_s": (1.0, 100000.0, "%/s"),
         "duty_min": _PCT,
         "duty_max": _PCT,
     },
