@@ -1,38 +1,28 @@
 """Shared test configuration.
 
-Async tests run in **simulated time** by default: pytest-asyncio builds their
-loop with :class:`harness.runtime.clock.SimEventLoop`, so ``await asyncio.sleep(1)``
-or ``bench.run_for(1)`` costs CPU, not wall time, and is deterministic.
-Tests marked ``realtime`` get the real-time loop of the bench instead
-(:func:`harness.runtime.rtclock.new_realtime_loop`: wall clock, microsecond timers).
-
-The compiled hot-path modules are enabled first of all, before any test
-module imports the bench (pure Python when unbuilt, stale or ``WGBENCH_PURE=1``).
+Async tests run in **simulated time** by default: the bench's pytest plugin
+(:mod:`harness.experiments.pytest_plugin`, loaded by ``-p`` in pyproject's
+``addopts``, with ``wgbench_simtime = all``) builds their loop with
+:class:`harness.runtime.clock.SimEventLoop`, so ``await asyncio.sleep(1)`` or
+``bench.run_for(1)`` costs CPU, not wall time, and is deterministic.  Tests
+marked ``realtime`` get the real-time loop of the bench instead
+(:func:`harness.runtime.rtclock.new_realtime_loop`: wall clock, microsecond
+timers).  The plugin also enables the compiled hot-path modules before any
+test module imports the bench.
 """
 
 from __future__ import annotations
 
-from harness import native
+import os
+from collections.abc import Iterator
 
-native.activate()
+import pytest
 
-import os  # noqa: E402
-from collections.abc import Iterator, Mapping  # noqa: E402
-from typing import Any  # noqa: E402
+from dbc.errors import BusSetupError
+from harness.buses import factory as buses
+from harness.buses.simbus import SimBus
 
-import pytest  # noqa: E402
-
-from dbc.errors import BusSetupError  # noqa: E402
-from harness.buses import factory as buses  # noqa: E402
-from harness.buses.simbus import SimBus  # noqa: E402
-from harness.runtime.clock import SimEventLoop  # noqa: E402
-from harness.runtime.rtclock import new_realtime_loop  # noqa: E402
-
-
-def pytest_asyncio_loop_factories(config: pytest.Config, item: pytest.Item) -> Mapping[str, Any]:
-    if item.get_closest_marker("realtime") is not None:
-        return {"realtime": new_realtime_loop}
-    return {"sim": SimEventLoop}
+pytest_plugins = ["pytester"]  # the plugin's own tests run throwaway projects
 
 
 @pytest.fixture(autouse=True)
