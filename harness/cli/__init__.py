@@ -21,7 +21,7 @@ from types import FrameType
 from dbc.errors import BenchError
 from harness import native
 
-SUBPARSERS = ("scenarios", "perf", "identify", "faults", "fuzz", "nodes", "listen", "busload", "uds")
+SUBPARSERS = ("scenarios", "perf", "identify", "faults", "fuzz", "nodes", "send", "listen", "busload", "uds", "schema")
 
 
 class _VersionAction(argparse.Action):

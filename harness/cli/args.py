@@ -17,6 +17,7 @@ import argparse
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 
 from harness.runtime.rtclock import DEFAULT_HOLD_S, DEFAULT_SLICE_S, DEFAULT_SPIN_S, Scheduling
 
@@ -170,3 +171,19 @@ def scheduling_from_namespace(ns: argparse.Namespace) -> Scheduling:
 def add_seed_argument(parser: argparse.ArgumentParser, default: int | None, help_text: str | None = None) -> None:
     """``--seed N``: the actuator unit (and noise) a command draws."""
     parser.add_argument("--seed", type=int, default=default, help=help_text)
+
+
+# --- output -------------------------------------------------------------------------
+def add_output_arguments(parser: argparse.ArgumentParser, *, junit: bool = False, progress: bool = False) -> None:
+    """``--json`` (one document on stdout, docs/json.md), ``--junit FILE`` and ``--quiet`` (no progress bar)."""
+    parser.add_argument(
+        "--json",
+        action="store_true",
+        help="print one JSON document instead of the tables (schema: `wgbench schema COMMAND`, docs/json.md)",
+    )
+    if junit:
+        parser.add_argument("--junit", type=Path, metavar="FILE", help="also write a JUnit XML report")
+    if progress:
+        parser.add_argument(
+            "-q", "--quiet", action="store_true", help="no progress bar (there is none when stderr is not a terminal)"
+        )

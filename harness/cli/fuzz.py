@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
-from harness.cli.args import add_seed_argument, positive_int
+from harness.cli.args import add_output_arguments, add_seed_argument, positive_int
+
+if TYPE_CHECKING:
+    from harness.experiments.fuzz import FuzzReport
+    from harness.experiments.wirefuzz import WireFuzzReport
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -19,16 +24,37 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         help="udp_multicast datagrams for the wire check (default 20000)",
     )
     add_seed_argument(p, 0)
+    add_output_arguments(p, progress=True)
     p.set_defaults(handler=_fuzz)
 
 
 def _fuzz(args: argparse.Namespace) -> int:
+    from harness.cli.progress import progress
     from harness.experiments.fuzz import fuzz
-    from harness.experiments.wirefuzz import LOG_FORMATS, fuzz_wire
+    from harness.experiments.wirefuzz import fuzz_wire
+
+    total = 2 * args.frames + args.datagrams
+    with progress("fuzz frames and datagrams", total, quiet=args.quiet) as advance:
+        robustness = fuzz(args.frames, seed=args.seed, integrity=False, progress=advance)
+        integrity = fuzz(args.frames, seed=args.seed, integrity=True, progress=advance)
+        wire = fuzz_wire(args.datagrams, seed=args.seed, progress=advance)
+    if args.json:
+        from harness.cli.results import emit, fuzz_json
+
+        doc = fuzz_json(robustness, integrity, wire, args.seed)
+        emit(doc)
+        return 0 if doc["passed"] else 3
+    return _print(robustness, integrity, wire)
+
+
+def _print(robustness: FuzzReport, integrity_report: FuzzReport, w: WireFuzzReport) -> int:
+    from harness.experiments.wirefuzz import LOG_FORMATS
 
     bad = 0
-    for integrity, title in ((False, "robustness (valid CRCs mixed in)"), (True, "integrity (must-reject frames)")):
-        r = fuzz(args.frames, seed=args.seed, integrity=integrity)
+    for r, integrity, title in (
+        (robustness, False, "robustness (valid CRCs mixed in)"),
+        (integrity_report, True, "integrity (must-reject frames)"),
+    ):
         kinds = ", ".join(f"{k} {n}" for k, n in sorted(r.kinds.items()))
         print(f"{title}: {r.frames} frames over {r.ticks} ticks ({kinds})")
         print(f"  over the three receiving nodes: accepted {r.accepted}, rejected and counted {r.rejected}")
@@ -39,7 +65,6 @@ def _fuzz(args: argparse.Namespace) -> int:
                 + (f"  {r.foreign[0]}" if r.foreign else "")
             )
         bad += len(r.exceptions) + len(r.foreign)
-    w = fuzz_wire(args.datagrams, seed=args.seed)
     kinds = ", ".join(f"{k} {n}" for k, n in sorted(w.kinds.items()))
     print(f"wire (udp_multicast datagrams through the bus's reader): {w.datagrams} datagrams ({kinds})")
     print(

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from harness.cli.args import add_seed_argument, finite_float, positive_int
+from harness.cli.args import add_output_arguments, add_seed_argument, finite_float, positive_int
 
 
 def add_unit_argument(p: argparse.ArgumentParser) -> None:
@@ -68,6 +68,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     )
     p.add_argument("--valid-window", type=finite_float, nargs=2, metavar=("T0", "T1"), help="validate on this window")
     p.add_argument("-o", "--output", type=Path, metavar="MODEL", help="write the model file (TOML)")
+    add_output_arguments(p, progress=True)
     p.set_defaults(handler=_identify)
 
     help_text = "design observer and LQR (eq. 3-12) from a model file and write a calibration file"
@@ -89,12 +90,18 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("--jobs", type=positive_int, default=1, help="processes (default 1)")
     p.add_argument("--worst", type=positive_int, default=3, help="worst units to write unit files for (default 3)")
     p.add_argument("--out", type=Path, default=Path("."), help="folder for the worst units' files (default .)")
+    p.add_argument(
+        "-q", "--quiet", action="store_true", help="no progress bar (there is none when stderr is not a terminal)"
+    )
     p.set_defaults(handler=_verify)
 
 
 def _identify(args: argparse.Namespace) -> int:
+    from harness.cli.progress import progress
     from harness.experiments.ident import LogSignals, identify, identify_log
     from harness.nodes import params
+
+    source: dict[str, object]
 
     if args.log is not None:
         cal = params.load_calibration(args.calibration).calibration if args.calibration else None
@@ -112,13 +119,26 @@ def _identify(args: argparse.Namespace) -> int:
         windows = None
         if args.window:
             windows = [tuple(args.window)] + ([tuple(args.valid_window)] if args.valid_window else [])
-        r = identify_log(args.log, signals, dbc=args.dbc, windows=windows)
-        print(f"log {args.log}: {r.samples} samples fitted")
+        with progress("identifying", None, quiet=args.quiet):
+            r = identify_log(args.log, signals, dbc=args.dbc, windows=windows)
+        source = {"kind": "log", "log": str(args.log)}
+        what = f"log {args.log}: {r.samples} samples fitted"
     else:
         unit = params.load_unit(args.unit)[0] if args.unit else None
-        r = identify(args.seed, unit=unit, record=args.record)
-        what = f"unit file {args.unit}" if args.unit else f"unit {args.seed}"
-        print(f"{what}, open-loop square pulses through WG_Demand (engine off)")
+        with progress("identifying on the bench", None, quiet=args.quiet):
+            r = identify(args.seed, unit=unit, record=args.record)
+        source = {"kind": "bench", "seed": args.seed, "unit": str(args.unit) if args.unit else None}
+        source["record"] = str(args.record) if args.record else None
+        unit_name = f"unit file {args.unit}" if args.unit else f"unit {args.seed}"
+        what = f"{unit_name}, open-loop square pulses through WG_Demand (engine off)"
+    if args.output:
+        params.dump_model(r, args.output)
+    if args.json:
+        from harness.cli.results import emit, identify_json
+
+        emit(identify_json(r, source, args.output))
+        return 0
+    print(what)
     print(f"K_motor = {r.K_motor:.2f} +- {r.K_motor_std:.2f} %/s per % PWM (negative: above 50 % opens)")
     print(f"T_motor = {r.T_motor * 1e3:.2f} +- {r.T_motor_std * 1e3:.2f} ms")
     print(f"L_motor = {r.L_motor * 1e3:.1f} +- {r.L_motor_std * 1e3:.1f} ms")
@@ -130,7 +150,6 @@ def _identify(args: argparse.Namespace) -> int:
     if args.record:
         print(f"log: {args.record}")
     if args.output:
-        params.dump_model(r, args.output)
         print(f"model: {args.output}")
     return 0
 
@@ -155,8 +174,7 @@ def _design(args: argparse.Namespace) -> int:
 
 
 def _verify(args: argparse.Namespace) -> int:
-    import sys
-
+    from harness.cli.progress import progress
     from harness.experiments.verify import format_table, verify, write_worst
     from harness.nodes import params
 
@@ -166,11 +184,14 @@ def _verify(args: argparse.Namespace) -> int:
     base = params.load_unit(args.unit)[0] if args.unit else None
     print(f"verify {path} on {args.population} units (population seed {args.seed}, {args.jobs} process(es))")
 
-    def progress(done: int) -> None:
-        if sys.stderr.isatty():
-            print(f"\r{done}/{args.population}", end="", file=sys.stderr, flush=True)
+    with progress("units", args.population, quiet=args.quiet) as advance:
+        told = [0]
 
-    pop = verify(cfg, args.population, seed=args.seed, spread=spread, base=base, jobs=args.jobs, progress=progress)
+        def done(n: int) -> None:
+            advance(n - told[0])
+            told[0] = n
+
+        pop = verify(cfg, args.population, seed=args.seed, spread=spread, base=base, jobs=args.jobs, progress=done)
     worst = pop.worst(args.worst)
     print(format_table(pop, worst))
     for f in write_worst(pop, args.out, args.worst):

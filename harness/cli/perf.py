@@ -3,17 +3,19 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from harness.cli.args import (
     BusOptions,
     add_bus_arguments,
+    add_output_arguments,
     add_scheduling_arguments,
     add_seed_argument,
     positive_float,
     positive_int,
     scheduling_from_namespace,
 )
-from harness.runtime.rtclock import DEFAULT_HOLD_S, DEFAULT_SLICE_S
+from harness.runtime.rtclock import DEFAULT_HOLD_S, DEFAULT_SLICE_S, Scheduling
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -64,12 +66,18 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
             f"ms of ticks (default {DEFAULT_HOLD_S * 1e3:g}; 0: after every tick)",
         },
     )
+    add_output_arguments(p)
     p.set_defaults(handler=_perf)
 
 
 def _perf(args: argparse.Namespace) -> int:
     bus = BusOptions.from_namespace(args)
     sched = scheduling_from_namespace(args)
+    if args.json:
+        from harness.cli.results import document, emit
+
+        emit(document("perf", **_perf_json(args, bus, sched)))
+        return 0
     if args.floor:
         from harness.perf.floor import print_floor
 
@@ -93,3 +101,36 @@ def _perf(args: argparse.Namespace) -> int:
 
     print_sim_perf(args.seconds, 3 if args.repeat is None else args.repeat, args.interface)
     return 0
+
+
+def _perf_json(args: argparse.Namespace, bus: BusOptions, sched: Scheduling) -> dict[str, Any]:
+    """The ``perf`` document's keys: ``mode`` and the figures of that mode (the others null)."""
+    out: dict[str, Any] = {"mode": "sim", "sim": None, "realtime": None, "floor": None}
+    if args.floor:
+        from dataclasses import asdict
+
+        from harness.perf.floor import floor_stages
+
+        spec, sched_text, stages = floor_stages(
+            args.seconds, bus.spec, sched.rt_priority, slice_s=sched.slice_s, hold_s=sched.hold_s
+        )
+        out.update(mode="floor", floor={name: asdict(st) for name, st in stages.items()}, bus=spec, sched=sched_text)
+    elif args.realtime:
+        from harness.perf.realtime import realtime_runs, run_json
+
+        runs = realtime_runs(
+            args.seconds,
+            bus.spec,
+            args.seed,
+            sched.spin_s,
+            sched.rt_priority,
+            slice_s=sched.slice_s,
+            hold_s=sched.hold_s,
+            repeat=1 if args.repeat is None else args.repeat,
+        )
+        out.update(mode="realtime", realtime=[run_json(r) for r in runs])
+    else:
+        from harness.perf.sim import sim_perf
+
+        out["sim"] = sim_perf(args.seconds, 3 if args.repeat is None else args.repeat, args.interface)
+    return out

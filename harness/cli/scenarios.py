@@ -1,4 +1,4 @@
-"""``wgbench scenarios``, ``run`` and ``demo``: the named scenarios in simulated time."""
+"""``wgbench scenarios``, ``run``, ``report`` and ``demo``: the named scenarios in simulated time."""
 
 from __future__ import annotations
 
@@ -7,12 +7,12 @@ import shlex
 from pathlib import Path
 
 from dbc.errors import BenchError
-from harness.cli.args import add_seed_argument
+from harness.cli.args import add_output_arguments, add_seed_argument
 from harness.cli.identify import add_calibration_argument, add_unit_argument
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """``scenarios``, ``run`` and ``demo``."""
+    """``scenarios``, ``run``, ``report`` and ``demo``."""
     help_text = "list the named scenarios"
     p = subparsers.add_parser("scenarios", help=help_text, description=help_text)
     p.set_defaults(handler=_scenarios)
@@ -25,7 +25,17 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     add_calibration_argument(p)
     p.add_argument("--log", type=Path, help="record every frame (.log candump, .asc, .blf, ... by extension)")
     p.add_argument("--plot", type=Path, help="write a plot in the paper's layout (.png)")
+    p.add_argument("--report", type=Path, metavar="FILE", help="also write a self-contained HTML report")
+    add_output_arguments(p, junit=True)
     p.set_defaults(handler=_run)
+
+    help_text = "run several scenarios; write one self-contained HTML page with each one's plot and tables"
+    p = subparsers.add_parser("report", help=help_text, description=help_text)
+    p.add_argument("scenarios", nargs="*", metavar="SCENARIO", help="scenario names (default: fig14 fig15)")
+    p.add_argument("-o", "--output", type=Path, default=Path("report.html"), help="the page (default report.html)")
+    add_seed_argument(p, 1, "unit and noise seed (default 1)")
+    add_output_arguments(p, junit=True, progress=True)
+    p.set_defaults(handler=_report)
 
     help_text = "the paper's fig. 14 and 15 steps at 2400 rpm: metrics, candump logs, plots"
     p = subparsers.add_parser("demo", help=help_text, description=help_text)
@@ -63,19 +73,66 @@ def _run(args: argparse.Namespace) -> int:
 
         plot_format(args.plot)  # a plot that cannot be written is refused before the run
     result = run_scenario(args.scenario, seed=args.seed, record=args.log, ecu_config=cfg, **kwargs)
-    print_result(result)
-    if args.log:
-        print(f"log: {args.log}")
+    if not args.json:
+        print_result(result)
+        if args.log:
+            print(f"log: {args.log}")
     if args.plot:
-        from harness.analysis.plot import plot_run
+        from harness.experiments.htmlreport import plot_result
 
-        plot_run(result.trace, args.plot, title=f"{result.scenario.name}: {result.scenario.description}")
-        print(f"plot: {args.plot}")
+        plot_result(result, args.plot)
+        if not args.json:
+            print(f"plot: {args.plot}")
+    if args.report:
+        from harness.experiments.htmlreport import html_report
+
+        html_report([result], args.report)
+        if not args.json:
+            print(f"report: {args.report}")
+    if args.junit:
+        from harness.cli.results import run_junit_cases, write_junit
+
+        write_junit(args.junit, f"wgbench run {result.scenario.name}", run_junit_cases(result))
+    if args.json:
+        from harness.cli.results import emit, run_json
+
+        emit(run_json(result, args.log, args.plot))
     return 0 if result.passed else 3
 
 
+def _report(args: argparse.Namespace) -> int:
+    from harness.cli.progress import progress
+    from harness.experiments.htmlreport import html_report
+    from harness.experiments.scenarios import get, run_scenario
+
+    names = args.scenarios or ["fig14", "fig15"]
+    for name in names:
+        get(name)  # an unknown name is refused before any run
+    if args.output.is_dir():
+        raise BenchError(f"cannot write report {args.output}: it is a directory")
+    results = []
+    with progress("scenarios", len(names), quiet=args.quiet or args.json) as advance:
+        for name in names:
+            results.append(run_scenario(name, seed=args.seed))
+            advance(1)
+    html_report(results, args.output)
+    if args.junit:
+        from harness.cli.results import run_junit_cases, write_junit
+
+        write_junit(args.junit, "wgbench report", [c for r in results for c in run_junit_cases(r)])
+    if args.json:
+        from harness.cli.results import document, emit, run_json
+
+        emit(document("report", report=str(args.output), runs=[run_json(r) for r in results]))
+    else:
+        for r in results:
+            print(f"{r.scenario.name}: {'PASS' if r.passed else 'FAIL'}")
+        print(f"report: {args.output}")
+    return 0 if all(r.passed for r in results) else 3
+
+
 def _demo(args: argparse.Namespace) -> int:
-    from harness.analysis.plot import plot_run
+    from harness.experiments.htmlreport import plot_result
     from harness.experiments.report import print_result
     from harness.experiments.scenarios import run_scenario
 
@@ -88,7 +145,7 @@ def _demo(args: argparse.Namespace) -> int:
         log = args.out / f"{name}.log"
         result = run_scenario(name, seed=args.seed, record=log)
         print_result(result)
-        png = plot_run(result.trace, args.out / f"{name}.png", title=f"{name}: {result.scenario.description}")
+        png = plot_result(result, args.out / f"{name}.png")
         print(f"log: {log}   plot: {png}\n")
         ok &= result.passed
     print(f"decode a log with:  cantools decode dbc/wastegate.dbc < {shlex.quote(str(args.out / 'fig14.log'))} | less")

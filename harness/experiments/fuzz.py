@@ -164,13 +164,22 @@ def _random_frame(rng: random.Random, codec: Codec, specs: list, must_reject: bo
     return kind, can.Message(arbitration_id=spec.frame_id, data=bytes(data), is_extended_id=False)
 
 
-def fuzz(frames: int, seed: int = 0, per_tick: int = 8, integrity: bool = True) -> FuzzReport:
-    """Put ``frames`` fuzz frames on a running bench; ``integrity``: only must-reject frames, provenance checked."""
+def fuzz(
+    frames: int,
+    seed: int = 0,
+    per_tick: int = 8,
+    integrity: bool = True,
+    progress: Callable[[int], None] | None = None,
+) -> FuzzReport:
+    """Put ``frames`` fuzz frames on a running bench; ``integrity``: only must-reject frames, provenance checked.
+
+    ``progress(n)`` is told every 10000 frames (and the rest at the end)."""
     codec = default_codec()
     rng = random.Random(f"fuzz-{seed}")
     report = FuzzReport()
     specs = list(codec.specs.values())
     bench = _Bench(codec, seed)
+    told = 0
     try:
         while report.frames < frames:
             for _ in range(min(per_tick, frames - report.frames)):
@@ -184,12 +193,17 @@ def fuzz(frames: int, seed: int = 0, per_tick: int = 8, integrity: bool = True) 
                 report.exceptions.append(f"tick {bench.k}: {err!r}")
                 bench.k += 1
             report.ticks += 1
+            if progress is not None and report.frames - told >= 10_000:
+                progress(report.frames - told)
+                told = report.frames
         stats = [port.stats for port in bench.ports.values()]
         report.rejected = sum(s.unknown_id + s.malformed + sum(c.errors for c in s.per_message.values()) for s in stats)
         report.accepted = sum(sum(c.ok for c in s.per_message.values()) for s in stats)
         if integrity:
             report.foreign = [f"{n} accepted {fid:03X}#{d.hex()}" for n, fid, d in bench.foreign[:5]]
             report.foreign += [f"... {len(bench.foreign) - 5} more"] if len(bench.foreign) > 5 else []
+        if progress is not None:
+            progress(report.frames - told)
     finally:
         bench.close()
     return report

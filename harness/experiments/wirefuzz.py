@@ -26,6 +26,7 @@ import socket
 import struct
 import tempfile
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -187,8 +188,11 @@ class WireFuzzReport:
     exceptions: list[str] = field(default_factory=list)
 
 
-def fuzz_wire(datagrams: int, seed: int = 0, out_dir: Path | None = None) -> WireFuzzReport:
-    """``datagrams`` wire datagrams (and a tenth as many ill-typed messages) through every consumer."""
+def fuzz_wire(
+    datagrams: int, seed: int = 0, out_dir: Path | None = None, progress: Callable[[int], None] | None = None
+) -> WireFuzzReport:
+    """``datagrams`` wire datagrams (and a tenth as many ill-typed messages) through every consumer
+    (``progress(n)`` told every 1000 datagrams)."""
     rng = random.Random(f"wire-{seed}")
     codec = default_codec()
     ids = [*sorted(codec.known_ids), 0x7FF, 0x000]
@@ -235,6 +239,8 @@ def fuzz_wire(datagrams: int, seed: int = 0, out_dir: Path | None = None) -> Wir
                     batch.append(ill_typed_message(rng, ids))
                 _consume(batch, ports, loops, null_buses, steps, recorders, table, report, k)
                 k += 1
+                if progress is not None and k % 1000 == 0:
+                    progress(1000)
         finally:
             for ext, recorder in recorders.items():
                 try:

@@ -107,6 +107,19 @@ async def measure_floor(seconds: float, bus_spec: str, hold_s: float = DEFAULT_H
     return out
 
 
+def floor_stages(
+    seconds: float,
+    bus_spec: str | None,
+    rt_priority: int = 0,
+    slice_s: float = DEFAULT_SLICE_S,
+    hold_s: float = DEFAULT_HOLD_S,
+) -> tuple[str, str, dict[str, Stage]]:
+    """(bus spec, scheduling, each stage's figures) of the floor measurement."""
+    spec = bus_spec or f"udp_multicast:{TEST_GROUP}"
+    sched = apply_scheduling(rt_priority, slice_s)
+    return spec, sched, run_realtime(lambda: measure_floor(seconds, spec, hold_s))
+
+
 def print_floor(
     seconds: float,
     bus_spec: str | None,
@@ -115,9 +128,7 @@ def print_floor(
     hold_s: float = DEFAULT_HOLD_S,
 ) -> None:
     """``wgbench perf --floor``."""
-    spec = bus_spec or f"udp_multicast:{TEST_GROUP}"
-    sched = apply_scheduling(rt_priority, slice_s)
-    cpu = run_realtime(lambda: measure_floor(seconds, spec, hold_s))
+    spec, sched, cpu = floor_stages(seconds, bus_spec, rt_priority, slice_s, hold_s)
     print(
         f"1 kHz node floor on {spec} ({sched}, event loop every {hold_s * 1e3:g} ms of ticks), "
         f"{seconds:g} s per stage, CPU % of one core:"

@@ -27,8 +27,10 @@ import json
 import os
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
@@ -315,13 +317,59 @@ def print_realtime_perf(
     repeat: int = 1,
 ) -> None:
     """``wgbench perf --realtime``: ``repeat`` runs, each printed, then their spread."""
+    runs = realtime_runs(seconds, bus_spec, seed, spin_s, rt_priority, slice_s, hold_s, repeat, each=_print_run)
+    if repeat > 1:
+        print(format_repeats(runs))
+
+
+def _print_run(i: int, repeat: int, r: dict) -> None:
+    if repeat > 1:
+        print(f"--- run {i + 1} of {repeat}")
+    print(format_perf(r), flush=True)
+
+
+def realtime_runs(
+    seconds: float,
+    bus_spec: str | None,
+    seed: int = 1,
+    spin_s: float = DEFAULT_SPIN_S,
+    rt_priority: int = 0,
+    slice_s: float = DEFAULT_SLICE_S,
+    hold_s: float = DEFAULT_HOLD_S,
+    repeat: int = 1,
+    each: Callable[[int, int, dict], None] | None = None,
+) -> list[dict]:
+    """``repeat`` runs of :func:`measure` (``each(i, repeat, figures)`` after each)."""
     spec = bus_spec or f"udp_multicast:{TEST_GROUP}"
     runs = []
     for i in range(max(1, repeat)):
         r = run_realtime(lambda: measure(seconds, spec, seed, spin_s, rt_priority, slice_s=slice_s, hold_s=hold_s))
         runs.append(r)
-        if repeat > 1:
-            print(f"--- run {i + 1} of {repeat}")
-        print(format_perf(r), flush=True)
-    if repeat > 1:
-        print(format_repeats(runs))
+        if each is not None:
+            each(i, repeat, r)
+    return runs
+
+
+def run_json(r: dict) -> dict[str, Any]:
+    """One run's figures as plain data (``wgbench perf --realtime --json``)."""
+    figures = run_figures(r)
+
+    def latency(a: np.ndarray) -> dict[str, Any]:
+        top = float(a.max()) if a.size else None
+        return {"p50_ms": _pct(a, 50), "p99_ms": _pct(a, 99), "max_ms": top, "pairs": int(a.size)}
+
+    loop_keys = ("ticks", "p50_ms", "p99_ms", "max_ms", "late_pct")
+    return {
+        "seconds": r["seconds"],
+        "bus": r["bus"],
+        "processes": {
+            n: {"loop": {k: r["reports"][n]["loop"][k] for k in loop_keys}, "cpu_pct": r["cpu_pct"][n]}
+            for n in ("emulator", "ecu")
+        },
+        "cpu_pct_self": r["cpu_pct"]["perf"],
+        "frames_lost": figures["frames lost"],
+        "cmd_to_feedback": latency(r["cmd_fb_ms"]),
+        "feedback_to_command": latency(r["fb_cmd_ms"]),
+        "steal_s": r.get("steal_s"),
+        "load": r.get("load"),
+    }

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from typing import Any
 
 from dbc.codec import default_codec
 from ecu.app import EcuApp, EcuConfig
@@ -34,17 +35,35 @@ def sim_run(seconds: float, interface: str = "wgsim") -> tuple[float, int]:
     return time.perf_counter() - start, frames
 
 
-def print_sim_perf(seconds: float, repeat: int, interface: str) -> None:
-    """Print the real-time factor of the simulated-time bench."""
+def sim_perf(seconds: float, repeat: int, interface: str) -> dict[str, Any]:
+    """The real-time factor of the simulated-time bench over ``repeat`` runs, as figures."""
     walls: list[float] = []
     frames = 0
     for _ in range(max(1, repeat)):
         wall, frames = sim_run(seconds, interface)
         walls.append(wall)
     best, median = min(walls), statistics.median(walls)
-    print(f"simulated-time bench, {seconds:g} s of bench time, interface {interface}, {len(walls)} run(s)")
-    print(f"hot-path modules: {native.status()}")
+    return {
+        "seconds": seconds,
+        "interface": interface,
+        "hot_path": native.status(),
+        "frames_per_run": frames,
+        "wall_s": walls,
+        "best_wall_s": best,
+        "median_wall_s": median,
+        "realtime_factor_best": seconds / best,
+        "realtime_factor_median": seconds / median,
+        "us_per_period_best": best / seconds * 1e6 / 1000,
+    }
+
+
+def print_sim_perf(seconds: float, repeat: int, interface: str) -> None:
+    """Print the real-time factor of the simulated-time bench."""
+    r = sim_perf(seconds, repeat, interface)
+    print(f"simulated-time bench, {seconds:g} s of bench time, interface {interface}, {len(r['wall_s'])} run(s)")
+    print(f"hot-path modules: {r['hot_path']}")
+    frames = r["frames_per_run"]
     print(f"frames on the bus per run: {frames} ({frames / seconds:.0f} per bench second)")
-    print(f"wall time: best {best:.3f} s, median {median:.3f} s")
-    print(f"real-time factor: best {seconds / best:.1f}x, median {seconds / median:.1f}x")
-    print(f"cost per 1 ms bench period: {best / seconds * 1e6 / 1000:.1f} us (best)")
+    print(f"wall time: best {r['best_wall_s']:.3f} s, median {r['median_wall_s']:.3f} s")
+    print(f"real-time factor: best {r['realtime_factor_best']:.1f}x, median {r['realtime_factor_median']:.1f}x")
+    print(f"cost per 1 ms bench period: {r['us_per_period_best']:.1f} us (best)")
