@@ -149,3 +149,11 @@ def test_the_plot_draws_the_spec_and_labels_the_actuator() -> None:
             assert len(no_torque) == (1 if result.scenario.actuator == "electric" else 0)
         finally:
             plt.close(fig)
+
+
+def test_docs_name_every_key_of_every_schema() -> None:
+    text = (Path(__file__).resolve().parents[1] / "docs" / "json.md").read_text()
+    for command, schema in SCHEMAS.items():
+        assert f"`wgbench.{command}`" in text, command
+        missing = [k for k in schema["properties"] if f"`{k}`" not in text]
+        assert missing == [], (command, missing)
