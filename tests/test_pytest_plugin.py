@@ -152,3 +152,38 @@ def test_mark_bench_takes_keywords_only(pytester: pytest.Pytester) -> None:
     result = _run(pytester)
     assert result.ret != 0
     result.stdout.fnmatch_lines(["*mark.bench takes keyword arguments only*"])
+
+
+@pytest.mark.multiproc
+def test_the_realtime_bench_with_node_processes(pytester: pytest.Pytester, loopback_multicast: None) -> None:
+    """``--wgbench-nodes processes``: emulator and ECU as ``wgbench`` processes on udp_multicast."""
+    pytester.makepyfile(
+        test_rt="""
+        import pytest
+
+        @pytest.mark.asyncio
+        @pytest.mark.bench(seed=3)
+        async def test_rt(realtime_bench):
+            realtime_bench.demand(70.0)
+            await realtime_bench.run_for(1.0)
+            _, mode = realtime_bench.trace.signal("Status_Mode")
+            assert len(mode) >= 20
+        """
+    )
+    from harness.buses.factory import TEST_GROUP
+
+    bus = f"udp_multicast:{TEST_GROUP},port=43392"
+    _run(pytester, "--wgbench-bus", bus, "--wgbench-nodes", "processes").assert_outcomes(passed=1)
+
+
+@pytest.mark.asyncio
+@pytest.mark.realtime
+async def test_a_realtime_bench_on_an_empty_bus_says_so() -> None:
+    from dbc.errors import BenchTimeoutError, ConfigError
+    from harness.realtime.bench import RealtimeBench
+
+    with pytest.raises(BenchTimeoutError, match=r"no ECU_Status or HIL_Truth on virtual:wgbench-nobody within 0.3 s"):
+        async with RealtimeBench("virtual:wgbench-nobody", nodes="external", ready_timeout_s=0.3):
+            pass
+    with pytest.raises(ConfigError, match="nodes must be one of local, processes, external"):
+        RealtimeBench(None, nodes="remote")

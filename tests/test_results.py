@@ -157,3 +157,31 @@ def test_docs_name_every_key_of_every_schema() -> None:
         assert f"`wgbench.{command}`" in text, command
         missing = [k for k in schema["properties"] if f"`{k}`" not in text]
         assert missing == [], (command, missing)
+
+
+def test_run_report_and_report_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    page = tmp_path / "one.html"
+    doc = _doc(capsys, "run", ["run", "fig15", "--json", "--report", str(page)])
+    assert doc["passed"] and page.read_text().count("data:image/png;base64,") == 1
+    both = tmp_path / "both.html"
+    doc = _doc(capsys, "report", ["report", "fig14", "fig15", "-o", str(both), "--json"])
+    assert doc["report"] == str(both) and [r["scenario"]["name"] for r in doc["runs"]] == ["fig14", "fig15"]
+
+
+@pytest.mark.multiproc
+@pytest.mark.realtime
+def test_perf_realtime_json_across_processes(loopback_multicast: None) -> None:
+    """The node processes' exit reports go to stderr: stdout is the document alone."""
+    import subprocess
+
+    from harness.buses.factory import TEST_GROUP
+    from harness.realtime.procs import wgbench_argv
+
+    argv = wgbench_argv(
+        "perf", "--realtime", "--seconds", "1", "--json", "--bus", f"udp_multicast:{TEST_GROUP},port=43391"
+    )
+    out = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    jsonschema.validate(doc, SCHEMAS["perf"])
+    assert doc["mode"] == "realtime" and len(doc["realtime"]) == 1 and "ecu: " in out.stderr

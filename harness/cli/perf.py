@@ -116,18 +116,20 @@ def _perf_json(args: argparse.Namespace, bus: BusOptions, sched: Scheduling) -> 
         )
         out.update(mode="floor", floor={name: asdict(st) for name, st in stages.items()}, bus=spec, sched=sched_text)
     elif args.realtime:
+        from harness.cli.results import stdout_to_stderr
         from harness.perf.realtime import realtime_runs, run_json
 
-        runs = realtime_runs(
-            args.seconds,
-            bus.spec,
-            args.seed,
-            sched.spin_s,
-            sched.rt_priority,
-            slice_s=sched.slice_s,
-            hold_s=sched.hold_s,
-            repeat=1 if args.repeat is None else args.repeat,
-        )
+        with stdout_to_stderr():  # the node processes' exit reports
+            runs = realtime_runs(
+                args.seconds,
+                bus.spec,
+                args.seed,
+                sched.spin_s,
+                sched.rt_priority,
+                slice_s=sched.slice_s,
+                hold_s=sched.hold_s,
+                repeat=1 if args.repeat is None else args.repeat,
+            )
         out.update(mode="realtime", realtime=[run_json(r) for r in runs])
     else:
         from harness.perf.sim import sim_perf

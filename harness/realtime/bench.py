@@ -14,8 +14,10 @@ bench whose emulator and ECU are
   started elsewhere); only the vehicle side is started here.
 
 Every frame the vehicle side receives is recorded (``trace``, and a log with
-``record``).  Timing in real time is the host's: assert on it in gross bounds
-only.
+``record``).  Entering waits until the vehicle side hears both the ECU
+(ECU_Status) and the emulator (HIL_Truth), at most ``ready_timeout_s``, then
+``start_s`` more.  Timing in real time is the host's: assert on it in gross
+bounds only.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from types import TracebackType
 import can
 
 from dbc.codec import Codec, default_codec
-from dbc.errors import ConfigError
+from dbc.errors import BenchTimeoutError, ConfigError
 from ecu.app import Request
 from harness.analysis.recording import Recorder
 from harness.analysis.trace import Trace
@@ -58,6 +60,7 @@ class RealtimeBench:
         allow_lan_multicast: bool = False,
         record: Path | str | None = None,
         start_s: float = 0.2,
+        ready_timeout_s: float = 30.0,
         codec: Codec | None = None,
     ) -> None:
         if nodes not in NODES:
@@ -69,6 +72,7 @@ class RealtimeBench:
         self.fault_injection = fault_injection
         self.allow_lan_multicast = allow_lan_multicast
         self.start_s = start_s
+        self.ready_timeout_s = ready_timeout_s
         self.codec = codec or default_codec()
         self.recorder = Recorder(record, keep=True)
         self.clock = RealtimeClock(0.0, 0.0)
@@ -100,11 +104,30 @@ class RealtimeBench:
             )
             for node in self.nodes.values():
                 await node.__aenter__()
+            await self._until_ready()
             await self.run_for(self.start_s)
         except BaseException:
             await self.close()
             raise
         return self
+
+    async def _until_ready(self) -> None:
+        """Until the vehicle side has heard both the ECU (ECU_Status) and the emulator (HIL_Truth)."""
+        wanted = {self.codec.frame_id("ECU_Status"), self.codec.frame_id("HIL_Truth")}
+        t_end = self.clock.now() + self.ready_timeout_s
+        frames = self.recorder.frames
+        seen: set[int] = set()
+        k = 0
+        while not wanted <= seen:
+            if self.clock.now() > t_end:
+                names = [self.codec.by_id[i].name for i in sorted(wanted - seen)]
+                raise BenchTimeoutError(
+                    f"no {' or '.join(names)} on {self.bus_spec or 'the configured bus'} "
+                    f"within {self.ready_timeout_s:g} s: are emulator and ECU on it?"
+                )
+            await self.run_for(0.05)
+            seen.update(fid for _, fid, _ in frames[k:])
+            k = len(frames)
 
     async def _start_processes(self) -> None:
         common = ["--bus", self.bus_spec] if self.bus_spec else []
