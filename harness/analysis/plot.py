@@ -112,7 +112,7 @@ def _draw_marks(ax1: Any, ax2: Any, marks: Marks, t0: float) -> None:
         half = marks.band_frac * abs(demand - steps[i - 1][1])
         pct = f"{marks.band_frac:.0%}"
         ax1.fill_between(
-            [t_s - t0, t_next - t0], demand - half, demand + half, color="tab:green", alpha=0.18, lw=0,
+            [t_s - t0, t_next - t0], demand - half, demand + half, color="tab:green", alpha=0.25, lw=0,
             label=f"settling band (±{pct} of the step)" if first else None,
         )  # fmt: skip
         if marks.settling_s is not None and t_s + marks.settling_s < t_next:
