@@ -94,10 +94,15 @@ def test_faults_json_and_junit(
 
 
 def test_identify_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    model = tmp_path / "model.toml"
-    doc = _doc(capsys, "identify", ["identify", "--seed", "2", "--json", "-o", str(model)])
+    model, log = tmp_path / "model.toml", tmp_path / "pulses.log"
+    doc = _doc(capsys, "identify", ["identify", "--seed", "2", "--json", "-o", str(model), "--record", str(log)])
     assert doc["source"]["kind"] == "bench" and doc["model_file"] == str(model) and model.exists()
     assert doc["model"]["K_motor"] < 0 and doc["fit"]["ident_pct"] > 80  # eq. 1's sign; a gross fit bound
+    again = _doc(
+        capsys, "identify", ["identify", "--log", str(log), "--position", "HIL_Truth.Truth_Position", "--json"]
+    )
+    assert again["source"] == {"kind": "log", "log": str(log)} and again["samples"] > 1000
+    assert again["model"]["K_motor"] == pytest.approx(doc["model"]["K_motor"], rel=0.05)  # the same pulses
 
 
 def test_fuzz_json(capsys: pytest.CaptureFixture[str]) -> None:

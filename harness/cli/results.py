@@ -146,7 +146,7 @@ def run_json(result: ScenarioResult, log: Path | None = None, plot: Path | None 
 
 # --- faults -------------------------------------------------------------------
 def _ms_after(t: float, ref: float) -> float | None:
-    return num((t - ref) * 1e3)
+    return num(round((t - ref) * 1e3, 6))  # sums of periods: rounded to the nanosecond
 
 
 def fault_json(r: FaultResult) -> dict[str, Any]:
@@ -162,9 +162,9 @@ def fault_json(r: FaultResult) -> dict[str, Any]:
         "detected_ms": _ms_after(r.detected_s, r.injected_s),
         "safe_ms": _ms_after(r.safe_s, r.injected_s),
         "open_ms": _ms_after(r.open_s, r.injected_s),
-        "latency_ms": num(r.latency_s * 1e3),
-        "min_ms": c.min_s * 1e3,
-        "bound_ms": c.bound_s * 1e3,
+        "latency_ms": num(round(r.latency_s * 1e3, 6)),
+        "min_ms": round(c.min_s * 1e3, 6),
+        "bound_ms": round(c.bound_s * 1e3, 6),
         "checks": dict(r.checks),
         "passed": r.passed,
     }
