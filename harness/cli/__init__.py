@@ -21,7 +21,20 @@ from types import FrameType
 from dbc.errors import BenchError
 from harness import native
 
-SUBPARSERS = ("scenarios", "perf", "identify", "faults", "fuzz", "nodes", "send", "listen", "busload", "uds", "schema")
+SUBPARSERS = (
+    "scenarios",
+    "perf",
+    "identify",
+    "faults",
+    "sweep",
+    "fuzz",
+    "nodes",
+    "send",
+    "listen",
+    "busload",
+    "uds",
+    "schema",
+)
 
 
 class _VersionAction(argparse.Action):

@@ -17,15 +17,32 @@ def enabled(quiet: bool = False) -> bool:
 
 
 @contextlib.contextmanager
-def progress(label: str, total: float | None, *, quiet: bool = False) -> Iterator[Callable[[float], None]]:
+def progress(
+    label: str, total: float | None, *, quiet: bool = False, eta: bool = False
+) -> Iterator[Callable[[float], None]]:
     """``with progress("fault cases", 12) as advance: ... advance(1)``; a bar on stderr, or nothing."""
     if not enabled(quiet):
         yield lambda _n: None
         return
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        ProgressColumn,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    columns: tuple[ProgressColumn, ...] = (
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+    )
+    if eta:
+        columns += (TextColumn("ETA"), TimeRemainingColumn())
     with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
         task = bar.add_task(label, total=total)
         yield lambda n: bar.advance(task, n)

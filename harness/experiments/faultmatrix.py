@@ -39,6 +39,7 @@ from ecu.app import EcuConfig
 from ecu.diagnostics import DiagnosticLimits, DtcId
 from ecu.monitors import Reaction
 from emulator.faults import FaultId, FaultMode
+from emulator.unit import Unit
 from harness.analysis.trace import Trace
 from harness.sim import SimBench, run_in_sim_time
 
@@ -330,14 +331,24 @@ def judge(case: FaultCase, trace: Trace, safe_duty_pct: float) -> FaultResult:
 
 
 async def run_case_async(
-    case: FaultCase, seed: int = 1, record: Path | str | None = None, ecu_config: EcuConfig | None = None
+    case: FaultCase,
+    seed: int = 1,
+    record: Path | str | None = None,
+    ecu_config: EcuConfig | None = None,
+    unit: Unit | None = None,
 ) -> FaultResult:
     """Run one case on a new bench in the running simulated-time loop (``record``: log every frame there;
-    ``ecu_config``: the ECU's configuration, its own by default)."""
+    ``ecu_config``: the ECU's configuration, its own by default; ``unit``: the actuator, else ``seed``'s)."""
     if ecu_config is not None and ecu_config.actuator != case.actuator:
         ecu_config = replace(ecu_config, actuator=case.actuator)
     async with SimBench(
-        seed=seed, actuator=case.actuator, start_pct=60.0, fault_injection=True, record=record, ecu_config=ecu_config
+        seed=seed,
+        actuator=case.actuator,
+        start_pct=60.0,
+        fault_injection=True,
+        record=record,
+        ecu_config=ecu_config,
+        unit=unit,
     ) as bench:
         bench.demand(60.0)
         await bench.run_for(T_INJECT_S)
@@ -349,10 +360,14 @@ async def run_case_async(
 
 
 def run_case(
-    case: FaultCase, seed: int = 1, record: Path | str | None = None, ecu_config: EcuConfig | None = None
+    case: FaultCase,
+    seed: int = 1,
+    record: Path | str | None = None,
+    ecu_config: EcuConfig | None = None,
+    unit: Unit | None = None,
 ) -> FaultResult:
     """Run one case to completion in simulated time."""
-    return run_in_sim_time(lambda: run_case_async(case, seed, record, ecu_config))
+    return run_in_sim_time(lambda: run_case_async(case, seed, record, ecu_config, unit))
 
 
 def _ms(t: float, ref: float) -> str:
