@@ -22,9 +22,9 @@ setup: $(STAMP)
 demo: setup
 	$(VENV)/bin/wgbench demo --out out
 
-## test: the whole test suite
+## test: the whole test suite, on every core (pytest-xdist; the tests on udp_multicast buses on one worker)
 test: setup
-	$(PY) -m pytest
+	$(PY) -m pytest -n auto --dist loadgroup
 
 ## bench: benchmarks that print figures
 bench: setup

@@ -43,3 +43,28 @@ def loopback_multicast() -> None:
         buses.check_multicast(buses.TEST_GROUP)
     except BusSetupError as err:
         pytest.skip(f"udp_multicast needs a loopback-only network namespace: {err}")
+
+
+# Tests that open udp_multicast buses (fixed ports, one group) or start node processes on them run
+# on one pytest-xdist worker, one after the other (``--dist loadgroup``); the rest spread over all.
+BUS_MODULES = frozenset(
+    {
+        "test_contract.py",
+        "test_outputs.py",
+        "test_pytest_plugin.py",
+        "test_realtime_multiproc.py",
+        "test_realtime_units.py",
+        "test_results.py",
+        "test_send.py",
+        "test_total_multiproc.py",
+        "test_udpbus.py",
+        "test_udpwire.py",
+        "test_uds_multiproc.py",
+    }
+)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.path.name in BUS_MODULES:
+            item.add_marker(pytest.mark.xdist_group("bus"))

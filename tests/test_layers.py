@@ -198,3 +198,16 @@ def test_the_checker_catches_a_cycle(tmp_path: Path, monkeypatch: pytest.MonkeyP
     monkeypatch.setitem(MODULES, "harness.analysis.fake_a", a)
     monkeypatch.setitem(MODULES, "harness.analysis.fake_b", b)
     assert ["harness.analysis.fake_a", "harness.analysis.fake_b", "harness.analysis.fake_a"] in import_cycles()
+
+
+def test_every_test_on_a_udp_bus_runs_on_the_bus_worker() -> None:
+    """A test module that opens udp_multicast buses must be in conftest's BUS_MODULES (one xdist worker),
+    or two workers would share ports and the group."""
+    import conftest
+
+    on_udp = {
+        p.name
+        for p in (ROOT / "tests").glob("test_*.py")
+        if p.name != "test_layers.py" and ("TEST_GROUP" in p.read_text() or "loopback_multicast" in p.read_text())
+    }
+    assert on_udp <= conftest.BUS_MODULES, sorted(on_udp - conftest.BUS_MODULES)
