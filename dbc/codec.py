@@ -34,6 +34,9 @@ from dbc import fastpack
 from dbc.e2e import E2EStatus, SequenceCheck, counter_of, e2e_crc, protect
 from dbc.errors import CodecError, EncodeError, UnknownMessageError
 from dbc.fastpack import FastPacker
+from dbc.secoc import SecOc
+
+EVENT_RESYNC_S = 0.1  # an event message's first frame after this long starts a new sequence, whatever its counter
 
 # the package's directory, not this module's file: a compiled build of this module lives elsewhere (harness.native)
 DBC_PATH = Path(str(resources.files("dbc").joinpath("wastegate.dbc")))
@@ -69,6 +72,7 @@ class MessageSpec:
     ranges: Mapping[str, tuple[float, float]] = field(repr=False)
     message: Message = field(repr=False)
     packer: FastPacker | None = field(default=None, repr=False)
+    auth_bytes: int = 0  # SecOC: MAC bytes after the payload when a key is used (DBC attribute SecOC_AuthBytes)
 
 
 @dataclass(frozen=True)
@@ -97,6 +101,7 @@ def _spec(msg: Message) -> MessageSpec:
         if s.minimum is not None and s.maximum is not None
     }
     data_id = int(msg.dbc.attributes["E2E_DataID"].value) if msg.dbc else msg.frame_id
+    auth = msg.dbc.attributes.get("SecOC_AuthBytes") if msg.dbc else None
     return MessageSpec(
         name=msg.name,
         frame_id=msg.frame_id,
@@ -110,6 +115,7 @@ def _spec(msg: Message) -> MessageSpec:
         ranges=ranges,
         message=msg,
         packer=FastPacker(msg, crc_name, ctr_name) if fastpack.supports(msg) else None,
+        auth_bytes=int(auth.value) if auth is not None else 0,
     )
 
 
@@ -145,6 +151,10 @@ class Codec:
             self.by_id[spec.frame_id] = spec
         # every identifier of the DBC, E2E and raw: a frame at any other is an unknown ID
         self.known_ids: frozenset[int] = frozenset(self.by_id) | {r.frame_id for r in self.raw.values()}
+
+    def secured(self) -> dict[int, tuple[int, int, int]]:
+        """SecOC layout of the messages that carry a MAC with a key: frame ID -> (Data ID, length, MAC bytes)."""
+        return {s.frame_id: (s.data_id, s.length, s.auth_bytes) for s in self.specs.values() if s.auth_bytes}
 
     def frame_id(self, name: str) -> int:
         """The identifier of message ``name``, E2E or raw; raises UnknownMessageError."""
@@ -196,17 +206,22 @@ class Codec:
             raise EncodeError(f"{name}: {err}") from err
         return bytearray(raw)
 
-    def decode(self, frame_id: int, data: bytes | bytearray) -> Decoded:
+    def decode(self, frame_id: int, data: bytes | bytearray, secured: bool = False) -> Decoded:
         """Physical values of a received frame and its stateless E2E verdict.
 
         The counter sequence is judged by :class:`Receiver`; here the status
-        is one of OK, WRONG_LENGTH, WRONG_CRC, UNKNOWN_ID, OUT_OF_RANGE.
+        is one of OK, WRONG_LENGTH, WRONG_CRC, UNKNOWN_ID, OUT_OF_RANGE.  With
+        ``secured`` a secured PDU (:mod:`dbc.secoc`: DLC = length +
+        ``auth_bytes``) is decoded as a listener without the key sees it: its
+        MAC unchecked (a recording's reader).
         """
         spec = self.by_id.get(frame_id)
         if spec is None:
             return Decoded(None, _EMPTY, E2EStatus.UNKNOWN_ID)
         if len(data) != spec.length:
-            return Decoded(spec.name, _EMPTY, E2EStatus.WRONG_LENGTH)
+            if not secured or not spec.auth_bytes or len(data) != spec.length + spec.auth_bytes:
+                return Decoded(spec.name, _EMPTY, E2EStatus.WRONG_LENGTH)
+            data = data[: spec.length]  # a secured PDU: its MAC is the receiver's business (Receiver, secoc)
         if e2e_crc(spec.data_id, data) != data[0]:
             return Decoded(spec.name, _EMPTY, E2EStatus.WRONG_CRC)
         signals = spec.packer.decode(data) if spec.packer is not None else self._decode_reference(spec, data)
@@ -231,16 +246,34 @@ class Codec:
 
 
 class Receiver:
-    """Stateful receive side: stateless decode plus per-message counter supervision."""
+    """Stateful receive side: stateless decode plus per-message counter supervision.
 
-    def __init__(self, codec: Codec, names: tuple[str, ...] | None = None, max_delta: int = 3) -> None:
+    Event messages (no DBC cycle time: HIL_FaultInject, HIL_EngineCmd) re-synchronise: a frame that
+    arrives :data:`EVENT_RESYNC_S` or more after the last accepted one of its message is accepted as the
+    first of a new sequence whatever its counter (a new sender starts at 0), as AUTOSAR E2E's state
+    machine re-synchronises after a timeout; within that time the counter is checked as for any message.
+    The time is :attr:`now`, which the bus port sets before it drains the bus.
+
+    With ``secoc`` (a key), secured messages are verified (:mod:`dbc.secoc`) before anything else.
+    """
+
+    def __init__(
+        self, codec: Codec, names: tuple[str, ...] | None = None, max_delta: int = 3, secoc: SecOc | None = None
+    ) -> None:
         self.codec = codec
+        self.now = 0.0  # bench time of the poll (set by the bus port)
+        self.now_ms = 0  # freshness time base of the poll, ms (set by the bus port when secoc is used)
+        self.secoc = secoc
         wanted = names if names is not None else tuple(codec.specs)
         raw = tuple(n for n in wanted if n in codec.raw)
         e2e = tuple(n for n in wanted if n not in codec.raw)
         self._seq = {codec.spec(n).frame_id: SequenceCheck(max_delta) for n in e2e}
         self._rx = {codec.spec(n).frame_id: (codec.spec(n), self._seq[codec.spec(n).frame_id]) for n in e2e}
         self._raw = {codec.raw[n].frame_id: codec.raw[n] for n in raw}
+        # event messages: the time of the last accepted frame (-inf: none yet)
+        self._event_t: dict[int, float] = {
+            codec.spec(n).frame_id: float("-inf") for n in e2e if codec.spec(n).cycle_time_s is None
+        }
         # the IDs this receiver listens to
         self.frame_ids: frozenset[int] = frozenset(self._seq) | frozenset(self._raw)
 
@@ -263,6 +296,12 @@ class Receiver:
                 return Decoded(raw.name, _EMPTY, E2EStatus.WRONG_LENGTH)
             return Decoded(raw.name, _EMPTY, E2EStatus.OK, -1, 0, bytes(data))  # ISO-TP: passed on as it is
         spec, seq = entry
+        secoc = self.secoc
+        if secoc is not None and frame_id in secoc.secured:
+            pdu = secoc.verify(frame_id, data, self.now_ms)
+            if pdu is None:
+                return Decoded(spec.name, _EMPTY, E2EStatus.WRONG_MAC)
+            data = pdu
         if spec.packer is None:
             decoded = self.codec.decode(frame_id, data)
             if decoded.status is not E2EStatus.OK:
@@ -278,6 +317,16 @@ class Receiver:
                 return Decoded(spec.name, _EMPTY, E2EStatus.OUT_OF_RANGE, data[1] & 0x0F)
             signals = unpacked
         counter = data[1] & 0x0F
+        event_t = self._event_t
+        if event_t and frame_id in event_t:
+            now = self.now
+            if now - event_t[frame_id] >= EVENT_RESYNC_S:
+                seq.reset()
+            status, lost = seq.check(counter)
+            if status is E2EStatus.OK:
+                event_t[frame_id] = now
+                return Decoded(spec.name, signals, status, counter, lost)
+            return Decoded(spec.name, _EMPTY, status, counter)
         status, lost = seq.check(counter)
         if status is E2EStatus.OK:
             return Decoded(spec.name, signals, status, counter, lost)

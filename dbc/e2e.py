@@ -84,6 +84,7 @@ class E2EStatus(enum.Enum):
     WRONG_LENGTH = "WRONG_LENGTH"
     UNKNOWN_ID = "UNKNOWN_ID"
     OUT_OF_RANGE = "OUT_OF_RANGE"
+    WRONG_MAC = "WRONG_MAC"  # an authenticated frame (dbc.secoc) whose MAC does not verify
 
     @property
     def usable(self) -> bool:

@@ -24,6 +24,7 @@ class RxCounters:
     length_errors: int = 0
     out_of_range: int = 0
     refused: int = 0  # passed E2E, but the application refused the values (e.g. an impossible request)
+    auth_failed: int = 0  # authenticated frames (SecOC, dbc.secoc) whose MAC did not verify: dropped, not an E2E error
 
     def count(self, status: E2EStatus, lost: int) -> None:
         """Account one received frame."""
@@ -40,6 +41,8 @@ class RxCounters:
             self.length_errors += 1
         elif status is E2EStatus.OUT_OF_RANGE:
             self.out_of_range += 1
+        elif status is E2EStatus.WRONG_MAC:
+            self.auth_failed += 1
 
     @property
     def errors(self) -> int:
@@ -64,6 +67,7 @@ class RxStats:
     fd_frames: int = 0  # CAN FD frames (the bench's frames are classic): dropped
     own_echo: int = 0  # own transmissions given back by the bus (is_rx false)
     foreign: int = 0  # frames on one of this node's own transmit IDs that this node did not send
+    foreign_ids: dict[int, int] = field(default_factory=dict)  # the same per identifier
     dropped_overflow: int = 0  # frames left for the next tick by the per-tick bound
 
     def counters(self, name: str) -> RxCounters:
@@ -84,5 +88,6 @@ class RxStats:
             "fd_frames": self.fd_frames,
             "own_echo": self.own_echo,
             "foreign": self.foreign,
+            **{f"foreign_{fid:03X}": n for fid, n in sorted(self.foreign_ids.items())},
         }
         return out

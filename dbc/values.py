@@ -84,6 +84,8 @@ class DtcIndex(enum.IntEnum):
     ACTUATOR_FAULT = 7
     ACTUATOR_OVERTEMP = 8
     VACUUM_LOW = 9
+    COMMAND_INTRUSION = 10
+    AUTH_FAILED = 11
 
 
 class RxStatsMessage(enum.IntEnum):

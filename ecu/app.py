@@ -34,10 +34,11 @@ from typing import Any
 from dbc import values
 from dbc.errors import ConfigError
 from ecu.autofind import AutoFind, AutoFindParams, LearnState
-from ecu.diagnostics import DiagnosticLimits, E2EState, E2EStateMachine
+from ecu.diagnostics import DiagnosticLimits, Dtc, E2EState, E2EStateMachine
 from ecu.monitors import Monitors, Reaction
 from ecu.pulsation import PulsationFilter, PulsationParams
 from ecu.registry import DEFAULT_CONTROLLER, make_controller
+from ecu.security import Security
 
 # the DBC's value tables (dbc/values.py, generated from it) under the names the controller uses
 Mode = values.StatusMode  # ECU_Status.Status_Mode
@@ -84,6 +85,7 @@ class EcuConfig:
     autofind: AutoFindParams = field(default_factory=AutoFindParams)
     autofind_at_start: bool = False  # learn the stops before anything else (nothing stored yet)
     pulsation: PulsationParams | None = field(default_factory=PulsationParams)  # None: no filter
+    authenticated: bool = False  # the bench uses a key: the actuator drops forged WG_Command itself (ecu.security)
 
 
 class EcuApp:
@@ -118,6 +120,9 @@ class EcuApp:
         self.overtemp = False
         self.learn_failed = False  # set by end-stop learning
         self.monitors = Monitors(cfg.actuator, cfg.limits)
+        self.security = Security(cfg.authenticated)
+        # the safe state of a masquerade: output stage off; the vacuum EPC off vents (closes): full vacuum
+        self._intrusion_reaction = Reaction.DEENERGISE if cfg.actuator == "electric" else Reaction.DRIVE_OPEN
         features = FEATURES.get(cfg.actuator, frozenset())
         self._can_autofind = "autofind" in features
         self.autofind: AutoFind | None = None
@@ -160,9 +165,18 @@ class EcuApp:
         self.request = request
         self.demand_duty_pct = duty_pct
         if request == Request.CLEAR_DTC:
-            self.monitors.clear()
+            self.clear_dtcs()
         elif request == Request.AUTOFIND and self._can_autofind and self.autofind is None:
             self._autofind_pending = True
+
+    def clear_dtcs(self) -> None:
+        """ClearDiagnosticInformation: every DTC, the monitors' and the intrusion monitors'."""
+        self.monitors.clear()
+        self.security.clear()
+
+    def all_dtcs(self) -> list[Dtc]:
+        """Every DTC of the ECU (UDS ReadDTCInformation)."""
+        return [*self.monitors.dtcs.values(), *self.security.dtcs.values()]
 
     def on_engine(self, t: float, speed_rpm: float, load_pct: float) -> None:
         self.engine_rpm = speed_rpm
@@ -191,6 +205,8 @@ class EcuApp:
             self.learn_failed,
             self.engine_rpm,
         )
+        if self.security.safe_state and reaction < self._intrusion_reaction:
+            self.reaction = reaction = self._intrusion_reaction
         if self.voltage_v is None:
             return self._output(Mode.INIT, False, 50.0)
         self._filter(t, self.voltage_v)

@@ -70,6 +70,8 @@ DTC_CODES: dict[DtcId, int] = {
     DtcId.ACTUATOR_FAULT: 0x024313,  # P0243-13 circuit open
     DtcId.ACTUATOR_OVERTEMP: 0x02434B,  # P0243-4B over temperature
     DtcId.VACUUM_LOW: 0x024362,  # P0243-62 signal compare failure
+    DtcId.COMMAND_INTRUSION: 0xF00096,  # U3000-96 component internal failure: a second sender on own IDs
+    DtcId.AUTH_FAILED: 0xF00092,  # U3000-92 incorrect operation: frames failing their MAC (ecu.security)
 }
 
 

@@ -59,6 +59,7 @@ OUTPUTS: dict[str, dict[str, str]] = {
         "calibration.source": "Status_StopsLearned",
         "pulsation_active": "Status_PulsationFilter",
         "e2e_state": "Status_FeedbackE2E",
+        "security.intrusion": "Status_Intrusion",
     },
 }
 
@@ -73,6 +74,10 @@ class EcuStep:
 
     def __init__(self, codec: Codec, config: EcuConfig | None = None) -> None:
         self.app = EcuApp(config)
+        self.command_id = codec.frame_id("WG_Command")
+        self._foreign = 0  # the port's foreign-frame counts at the last step: all own IDs, WG_Command
+        self._foreign_cmd = 0
+        self._auth_failed = 0
         self.out = Transmitter(codec, TX)
         self.isotp = IsoTp()
         self.uds = UdsServer()
@@ -106,17 +111,22 @@ class EcuStep:
                 self.isotp.on_frame(now, frame.data, DIAG_RX[frame.name])
                 self.diag_active = True
         app.on_feedback_e2e(now, fb_ok, fb_bad)
+        if rx.foreign != self._foreign or (self.app.cfg.authenticated and _auth_failed(rx) != self._auth_failed):
+            self._intrusion(now, rx)
         energised, duty = app.step(now)
         out = self.out
         out.send("WG_Command", {"Command_Mode": 1 if energised else 0, "Command_Duty": min(max(duty, 0.0), 100.0)})
         changed = app.monitors.changed
-        if changed:
+        if changed or app.security.changed:
+            changed += app.security.changed
+            app.security.changed.clear()
             for dtc in dict.fromkeys(changed):  # each changed DTC once, in order
                 self._send_dtc(dtc)
             changed.clear()
         if k % 10 == 0:
             self._send_status()
             dtcs = list(app.monitors.dtcs.values())
+            dtcs += app.security.reported()  # the security DTCs join once they have failed since a clear
             self._send_dtc(dtcs[self._dtc_row % len(dtcs)])
             self._dtc_row += 1
         if k % 100 == 0:
@@ -124,6 +134,15 @@ class EcuStep:
         if self.diag_active:
             self._diagnostics(now, rx, loop)
         return out.take()
+
+    def _intrusion(self, now: float, rx: RxStats) -> None:
+        """Frames on the ECU's own IDs from another sender, or failing their MAC, since the last step."""
+        cmd = rx.foreign_ids.get(self.command_id, 0)
+        foreign_cmd = cmd - self._foreign_cmd
+        foreign_other = rx.foreign - self._foreign - foreign_cmd
+        auth = _auth_failed(rx)
+        self.app.security.sample(now, foreign_cmd, foreign_other, auth - self._auth_failed)
+        self._foreign, self._foreign_cmd, self._auth_failed = rx.foreign, cmd, auth
 
     def _diagnostics(self, now: float, rx: RxStats, loop: LoopView) -> None:
         """One step of the UDS server: at most one request served, at most two ISO-TP frames sent."""
@@ -158,6 +177,7 @@ class EcuStep:
         )
         self.app = EcuApp(cfg)
         self.app.monitors.new_cycle(old.monitors)
+        self.app.security.new_cycle(old.security)
         self.uds.restart()
         self.restarts += 1
 
@@ -170,12 +190,13 @@ class EcuStep:
                 "Status_Position": min(max(app.position_pct, -50.0), 150.0),
                 "Status_Speed": min(max(app.speed_pct_s, -3000.0), 3000.0),
                 "Status_Duty": round(min(max(app.duty_pct, 0.0), 100.0) * 2) / 2,
-                "Status_DtcActive": 1 if app.monitors.any_active else 0,
-                "Status_DtcConfirmed": 1 if app.monitors.any_confirmed else 0,
+                "Status_DtcActive": 1 if app.monitors.any_active or app.security.any_active else 0,
+                "Status_DtcConfirmed": 1 if app.monitors.any_confirmed or app.security.any_confirmed else 0,
                 "Status_BoostLimitRequest": 1 if app.boost_limit else 0,
                 "Status_StopsLearned": 1 if app.calibration.source != "nominal" else 0,
                 "Status_PulsationFilter": 1 if app.pulsation_active else 0,
                 "Status_FeedbackE2E": int(app.e2e_state),
+                "Status_Intrusion": 1 if app.security.intrusion else 0,
             },
         )
 
@@ -236,3 +257,11 @@ class EcuStep:
             }
         out.send("ECU_RxStats", row)
         out.send("ECU_LoopStats", loop_stats_values("EcuLoop", loop))
+
+
+def _auth_failed(rx: RxStats) -> int:
+    """Secured frames received with a MAC that did not verify, over every message."""
+    n = 0
+    for c in rx.per_message.values():
+        n += c.auth_failed
+    return n

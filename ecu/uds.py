@@ -213,7 +213,7 @@ class UdsServer:
         if len(req) < 2:
             raise NegativeResponse(Nrc.INCORRECT_LENGTH)
         sub = req[1]
-        dtcs = list(app.monitors.dtcs.values())
+        dtcs = app.all_dtcs()
         if sub in (0x01, 0x02):
             if len(req) != 3:
                 raise NegativeResponse(Nrc.INCORRECT_LENGTH)
@@ -264,7 +264,7 @@ class UdsServer:
             raise NegativeResponse(Nrc.INCORRECT_LENGTH)
         if req[1:4] != b"\xff\xff\xff":
             raise NegativeResponse(Nrc.REQUEST_OUT_OF_RANGE)
-        app.monitors.clear()
+        app.clear_dtcs()
         return b"\x54"
 
     # --- data identifiers ------------------------------------------------------

@@ -20,7 +20,7 @@ from typing import ClassVar
 
 from dbc.codec import Codec, Decoded
 from dbc.errors import ConfigError
-from dbc.rxstats import RxStats
+from dbc.rxstats import RxCounters, RxStats
 from dbc.step import Frame, LoopView, Transmitter, loop_stats_values
 from emulator.engine import Engine
 from emulator.faults import FaultInjector
@@ -47,6 +47,44 @@ INPUTS: dict[str, dict[str, str]] = {
         "Fault_Duration": "faults.request(duration_s) x 1e-3",
     },
 }
+
+
+STREAM_ERRORS = 3  # repeated / out-of-sequence WG_Command counters within STREAM_WINDOW_S: two senders
+STREAM_WINDOW_S = 0.02
+STREAM_QUIET_S = 0.1  # the command is trusted again after this long without such an error
+
+
+class CommandStream:
+    """Whether WG_Command comes from one sender: two interleaved streams on one ID show up as a storm of
+    REPEATED and WRONG_SEQUENCE counters (each sender's frame repeats or skips the other's), which
+    one sender never makes, not even after a stall (its counter goes on by one per frame)."""
+
+    def __init__(self, errors: int = STREAM_ERRORS) -> None:
+        self.errors = errors  # this many errors within STREAM_WINDOW_S: two streams
+        self.untrusted = False
+        self.episodes = 0  # times the command became untrusted
+        self.first_t: float | None = None  # when it first did
+        self._errors: list[float] = []  # times of the recent errors
+        self.seen = 0
+
+    def sample(self, now: float, errors: int) -> bool:
+        """This step's count of WG_Command's repeated + sequence errors so far; returns :attr:`untrusted`."""
+        new = errors - self.seen
+        if new:
+            self.seen = errors
+            recent = self._errors
+            recent.extend([now] * new)
+            while recent and now - recent[0] > STREAM_WINDOW_S:
+                recent.pop(0)
+            if not self.untrusted and len(recent) >= self.errors:
+                self.untrusted = True
+                self.episodes += 1
+                if self.first_t is None:
+                    self.first_t = now
+        elif self.untrusted and now - self._errors[-1] >= STREAM_QUIET_S:
+            self.untrusted = False
+            self._errors.clear()
+        return self.untrusted
 
 
 class EmulatorStep:
@@ -83,12 +121,26 @@ class EmulatorStep:
         self._last_cmd_t: float | None = None
         self._timed_out = False
         self._t_prev: float | None = None
+        self.command_stream = CommandStream()
+        self._command_rx: RxCounters | None = None  # WG_Command's receive counters (found at the first step)
 
     def step(self, now: float, k: int, frames: Sequence[Decoded], rx: RxStats, loop: LoopView) -> list[Frame]:
         act = self.actuator
+        cmd_rx = self._command_rx
+        if cmd_rx is None:
+            cmd_rx = self._command_rx = rx.counters("WG_Command")
+        stream = self.command_stream
+        if (cmd_rx.repeated + cmd_rx.sequence_errors != stream.seen or stream.untrusted) and stream.sample(
+            now, cmd_rx.repeated + cmd_rx.sequence_errors
+        ):
+            # two senders on WG_Command: obey neither; de-energised, the spring and the exhaust open the valve
+            act.command(now, 50.0, False)
+            self._last_cmd_t = now
         for frame in frames:
             sig = frame.signals
             if frame.name == "WG_Command":
+                if stream.untrusted:
+                    continue
                 act.command(now, sig["Command_Duty"], sig["Command_Mode"] == 1)
                 self._last_cmd_t = now
                 self._timed_out = False
@@ -177,14 +229,23 @@ class EmulatorStep:
                 },
             )
         if k % 100 == 0:
+            # every request dropped on receipt counts as refused too (a sequence error, a bad CRC or MAC)
+            inject_rx = rx.counters("HIL_FaultInject")
+            dropped = inject_rx.errors + inject_rx.auth_failed
+            auth_failed = 0
+            for c in rx.per_message.values():
+                auth_failed += c.auth_failed
             out.send(
                 "HIL_FaultStatus",
                 {
                     "FaultStatus_Enabled": 1 if self.fault_injection else 0,
+                    "FaultStatus_Intrusion": 1 if rx.foreign else 0,
+                    "FaultStatus_CommandUntrusted": 1 if stream.untrusted else 0,
+                    "FaultStatus_AuthFailed": 1 if auth_failed else 0,
                     "FaultStatus_Active": faults.first_active,
                     "FaultStatus_ActiveCount": min(len(faults.active), 255),
                     "FaultStatus_Accepted": min(faults.accepted, 65535),
-                    "FaultStatus_Refused": min(faults.refused + faults.rejected, 65535),
+                    "FaultStatus_Refused": min(faults.refused + faults.rejected + dropped, 65535),
                 },
             )
             out.send("ACT_LoopStats", loop_stats_values("ActLoop", loop))

@@ -79,6 +79,7 @@ class SimBench:
         fault_injection: bool = False,
         keep_frames: bool = True,
         codec: Codec | None = None,
+        key: bytes | None = None,
     ) -> None:
         if calibration not in CALIBRATIONS:
             raise ConfigError(f"calibration must be one of {', '.join(CALIBRATIONS)}, got {calibration!r}")
@@ -103,7 +104,9 @@ class SimBench:
             calibration=cal,
             actuator=actuator,
             autofind_at_start=calibration == "autofind",
+            authenticated=key is not None,
         )
+        self.key = key  # SecOC (dbc.secoc): every node authenticates its secured messages with it
         self.interface = interface
         self.fault_injection = fault_injection
         self._engine0 = (engine_rpm, throttle_pct)
@@ -151,7 +154,9 @@ class SimBench:
         self.vehicle.set_engine(*self._engine0)
         taps = {"vehicle": self.recorder.on_frame}  # a port's tap sees only frames its drain checked
         self.nodes = {
-            step.name: wiring.node_for(step, clock, self._bus(channel), codec, realtime=False, tap=taps.get(step.name))
+            step.name: wiring.node_for(
+                step, clock, self._bus(channel), codec, realtime=False, tap=taps.get(step.name), key=self.key
+            )
             for step in (self.emulator, self.ecu, self.vehicle)
         }
         lockstep = [self.nodes[name] for name in wiring.SIM_LOCKSTEP]

@@ -34,7 +34,7 @@ class Trace:
         for t, fid, data in self.frames:
             if fid != spec.frame_id:
                 continue
-            decoded = self.codec.decode(fid, data)
+            decoded = self.codec.decode(fid, data, secured=True)  # a recording of a bench with a key too
             if decoded.status is E2EStatus.OK:
                 ts.append(t)
                 rows.append(dict(decoded.signals))

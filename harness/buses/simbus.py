@@ -36,6 +36,7 @@ class SimBus(can.BusABC):
     """In-process bus for the simulated-time runtime (single-threaded)."""
 
     _channels: ClassVar[dict[str, list[SimBus]]] = {}
+    echo_free: ClassVar[bool] = True  # own copies come back with is_rx false (a bus port needs no memory of them)
 
     def __init__(
         self,

@@ -34,7 +34,7 @@ import socket
 import struct
 import sys
 import time
-from typing import Any
+from typing import Any, ClassVar
 
 import can
 from can.interfaces.udp_multicast import UdpMulticastBus
@@ -68,6 +68,8 @@ def _attach_filter(sock: socket.socket, program: list[tuple[int, int, int, int]]
 
 class LoopbackUdpMulticastBus(UdpMulticastBus):
     """A :class:`~can.interfaces.udp_multicast.UdpMulticastBus` that drops its own echoes at the socket."""
+
+    echo_free: ClassVar[bool] = True  # no own echo is ever delivered (a bus port needs no memory of them)
 
     def __init__(self, *args: Any, kernel_filter: bool = True, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)

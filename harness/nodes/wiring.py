@@ -26,6 +26,7 @@ from collections.abc import Callable
 import can
 
 from dbc.codec import Codec
+from dbc.secoc import SecOc
 from dbc.step import Step
 from ecu.step import EcuStep
 from emulator.step import EmulatorStep
@@ -57,15 +58,38 @@ vehicle_step = VehicleStep
 
 
 def port_for(
-    step: Step, bus: can.BusABC, codec: Codec, tap: Tap | None = None, receiver: FrameDecoder | None = None
+    step: Step,
+    bus: can.BusABC,
+    codec: Codec,
+    tap: Tap | None = None,
+    receiver: FrameDecoder | None = None,
+    key: bytes | None = None,
 ) -> BusPort:
-    """The bus port of ``step``: its receive and transmit sets, ``tap`` on every frame, an optional receiver."""
-    return BusPort(bus, codec, step.rx, step.tx, max_rx_per_poll=MAX_RX_PER_POLL[step.name], tap=tap, receiver=receiver)
+    """The bus port of ``step``: its receive and transmit sets, ``tap`` on every frame, an optional receiver;
+    with ``key`` its secured messages are authenticated (:mod:`dbc.secoc`, a SecOC state of its own)."""
+    secoc = SecOc(key, codec.secured()) if key is not None else None
+    return BusPort(
+        bus,
+        codec,
+        step.rx,
+        step.tx,
+        max_rx_per_poll=MAX_RX_PER_POLL[step.name],
+        tap=tap,
+        receiver=receiver,
+        secoc=secoc,
+    )
 
 
 def node_for(
-    step: Step, clock: Clock, bus: can.BusABC, codec: Codec, *, realtime: bool, tap: Tap | None = None
+    step: Step,
+    clock: Clock,
+    bus: can.BusABC,
+    codec: Codec,
+    *,
+    realtime: bool,
+    tap: Tap | None = None,
+    key: bytes | None = None,
 ) -> Node:
-    """``step`` on ``bus`` at its phase for the runtime (real time, or simulated time)."""
+    """``step`` on ``bus`` at its phase for the runtime (real time, or simulated time); ``key``: SecOC on."""
     phase = (REALTIME_PHASE_S if realtime else SIM_PHASE_S)[step.name]
-    return Node(step, clock, port_for(step, bus, codec, tap), phase)
+    return Node(step, clock, port_for(step, bus, codec, tap, key=key), phase)

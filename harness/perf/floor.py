@@ -73,7 +73,7 @@ class _FloorStep:
 class _FloorPort(BusPort):
     """The port of the stages without a poll: nothing is read."""
 
-    def poll(self) -> list[Decoded]:
+    def poll(self, now: float | None = None) -> list[Decoded]:
         return []
 
 

@@ -15,8 +15,11 @@ import can
 from dbc.codec import Codec, Decoded, Receiver
 from dbc.e2e import E2EStatus
 from dbc.rxstats import RxStats
+from dbc.secoc import SecOc
 from harness.buses.frames import tx_frame
 from harness.runtime.rx import FrameDecoder, drain
+
+SENT_MEMORY = 256  # own frames remembered for echo recognition (a quarter of a second of the ECU's)
 
 
 class BusPort:
@@ -32,13 +35,18 @@ class BusPort:
         max_rx_per_poll: int = 256,
         tap: Callable[[can.Message], None] | None = None,
         receiver: FrameDecoder | None = None,
+        secoc: SecOc | None = None,
     ) -> None:
         self.bus = bus
         self.codec = codec
         self.rx_names = tuple(rx)
         self.tx_names = tuple(tx)
         # the E2E-supervised decoder of the receive set; a wrapper of it may be given (the fuzzer watches it)
-        self.receiver: FrameDecoder = receiver if receiver is not None else Receiver(codec, self.rx_names)
+        self.receiver: FrameDecoder = receiver if receiver is not None else Receiver(codec, self.rx_names, secoc=secoc)
+        # authenticated frames (a key): the send side's freshness state; the receive side's is the receiver's
+        self.secoc = secoc
+        self.time_base = 0.0  # freshness time base: bench time + this = the host's CLOCK_MONOTONIC (Node sets it)
+        self._timed = hasattr(self.receiver, "now")  # a receiver that re-synchronises event frames by time
         self._own_ids = frozenset(codec.frame_id(n) for n in self.tx_names)
         self.max_rx_per_poll = max_rx_per_poll
         self.tap = tap
@@ -51,14 +59,25 @@ class BusPort:
         # a bus that drops FD frames itself (udp_multicast on a classic bus) counts them: folded into stats
         self._fd_source: object | None = getattr(bus, "fd_counter", None)
         self._fd_seen = 0
+        # own frames a bus may hand back as received (is_rx true): remembered by ID and bytes until their
+        # echo comes, so that only somebody else's frames count as foreign (none for the buses that mark
+        # or drop them: wgsim, virtual, the bench's udp_multicast)
+        self._sent: dict[tuple[int, bytes], None] | None = None if getattr(bus, "echo_free", False) else {}
+        if type(bus).__name__ == "VirtualBus":
+            self._sent = None
 
-    def poll(self) -> list[Decoded]:
-        """Every usable frame waiting on the bus, in arrival order (non-blocking).
+    def poll(self, now: float | None = None) -> list[Decoded]:
+        """Every usable frame waiting on the bus, in arrival order (non-blocking); ``now`` the bench time.
 
         Returns the decoded frames whose E2E status is OK; everything else is
         counted in :attr:`stats` and dropped.
         """
         # the loop is harness.runtime.rx.drain, compiled with the hot-path modules (tools/build_native.py)
+        if now is not None and self._timed:
+            receiver = self.receiver
+            receiver.now = now  # type: ignore[attr-defined]  # _timed: it has the attribute
+            if self.secoc is not None:
+                receiver.now_ms = int((now + self.time_base) * 1000.0 + 1e-6)  # type: ignore[attr-defined]
         source = self._fd_source
         if source is not None:
             n = int(getattr(source, "fd_dropped", 0))
@@ -74,6 +93,7 @@ class BusPort:
             self.last_status,
             self.tap,
             self.max_rx_per_poll,
+            self._sent,
         )
 
     @property
@@ -83,6 +103,13 @@ class BusPort:
 
     def send_frame(self, fid: int, data: bytes | bytearray, now: float) -> can.Message:
         """Put one raw frame on the bus (counted; a bus error is counted, not raised)."""
+        if self.secoc is not None:
+            data = self.secoc.protect(fid, data, int((now + self.time_base) * 1000.0 + 1e-6))
+        sent = self._sent
+        if sent is not None and fid in self._own_ids:
+            sent[(fid, bytes(data))] = None
+            if len(sent) > SENT_MEMORY:  # an echo that never came
+                del sent[next(iter(sent))]
         msg = tx_frame(now, fid, data)
         try:
             self.bus.send(msg)

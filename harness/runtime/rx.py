@@ -36,6 +36,7 @@ def drain(
     last_status: dict[str, E2EStatus],
     tap: Callable[[can.Message], None] | None,
     max_frames: int,
+    sent: dict[tuple[int, bytes], None] | None = None,
 ) -> list[Decoded]:
     """Up to ``max_frames`` frames off ``bus``: the decoded ones whose E2E status is OK, in arrival order.
 
@@ -44,10 +45,14 @@ def drain(
     types: an ``arbitration_id`` that is no int, a flag that is no bool, data
     that is no bytes/bytearray), FD frames, own echoes (``is_rx`` false: the
     bus gave back what this node sent), foreign frames on this node's own IDs
-    (somebody else sending them), unknown IDs, and per message every E2E
+    (somebody else sending them; per ID in ``stats.foreign_ids``), unknown IDs, and per message every E2E
     verdict; ``last_status`` gets each decoded message's verdict.  ``tap``
     sees every well-typed frame read.  More than ``max_frames`` waiting
     counts one ``dropped_overflow`` and leaves the rest queued.
+
+    ``sent`` (for a bus that hands a node's own frames back as received, as python-can's own
+    udp_multicast does): what this node sent, by ID and bytes; a frame on an own ID that is in it
+    is an own echo (taken out of it), not a foreign frame.
 
     Whatever the bus hands over, this never raises: the fields are read
     untyped and checked before use (compiled, a typed read of an ill-typed
@@ -96,8 +101,16 @@ def drain(
         if fid in own_ids:
             if getattr(msg, "is_rx") is False:  # noqa: B009
                 stats.own_echo += 1
-            else:
-                stats.foreign += 1
+                continue
+            if sent is not None:
+                key = (fid, bytes(cast("bytes | bytearray", data)))
+                if key in sent:
+                    del sent[key]
+                    stats.own_echo += 1
+                    continue
+            stats.foreign += 1
+            ids = stats.foreign_ids
+            ids[fid] = ids.get(fid, 0) + 1
             continue
         if fid not in wanted:
             if fid not in known_ids:

@@ -1,0 +1,129 @@
+"""Authenticated frames in the manner of AUTOSAR SecOC: a truncated AES-CMAC over Data ID, payload and freshness.
+
+Off unless a bench is given a key (``--key FILE``, :func:`load_key`); then
+the messages whose DBC attribute ``SecOC_AuthBytes`` is n > 0 are sent as a
+*secured PDU*: the message's own bytes as the DBC lays them out (CRC, alive
+counter, signals: E2E unchanged) followed by the first n bytes of
+
+    AES-CMAC(key, Data ID (2 bytes, big-endian) || payload || freshness (8 bytes, big-endian))
+
+(RFC 4493, the ``cryptography`` package; one cipher object per key, copied
+per frame).  The DBC's messages already fill their frames but for a few
+spare bytes up to the classic 8, so the authenticator goes there rather
+than into a separate message: a second message per 1 ms frame would double
+the control loop's frames and push the bus past 100 %.  The spare bytes
+decide the MAC length: WG_Command 4 bytes (32 bits), WG_Feedback and
+WG_Demand 2 bytes (16 bits).
+
+**Freshness** is a time stamp, not transmitted: the sender's millisecond on
+the host's CLOCK_MONOTONIC (bench time in simulated time), made strictly
+increasing per message (two frames of one message in one millisecond take
+the next value).  The receiver tries the values after the last one it
+accepted for that message and within [now - :data:`PAST_MS`, now +
+:data:`FUTURE_MS`] of its own clock, oldest first: a genuine frame verifies
+at the first or second try; a replayed frame (an old freshness) or a frame
+held back longer than :data:`PAST_MS` verifies at none.  A forged frame is
+tried against the same few values (2 on a steady 1 ms stream): with a
+16-bit MAC one forgery in about 30 000 passes by chance, with 32 bits one
+in 2 000 000 000; every one that fails is counted and raises a DTC.  Nodes must share
+the time base: every process of one host does; across hosts a synchronised
+clock is needed (AUTOSAR's StbM), which the bench does not provide.
+
+A secured message received without its authenticator (the DBC's length),
+with a wrong one, or outside the freshness window is ``WRONG_MAC``: counted
+(``RxCounters.auth_failed``) and dropped before its alive counter is looked
+at, so forged frames cannot disturb the receiver's sequence.  Any other
+length is ``WRONG_LENGTH`` as without a key.
+"""
+
+from __future__ import annotations
+
+import binascii
+import hmac
+from pathlib import Path
+from typing import Any
+
+from dbc.errors import ConfigError
+
+PAST_MS = 50  # a frame older than this (a host stall, a frame held back) no longer verifies
+FUTURE_MS = 1  # a sender's freshness may run this far ahead (two frames of one message in one ms)
+KEY_BYTES = (16, 24, 32)  # AES-128, -192, -256
+
+
+def load_key(path: Path | str) -> bytes:
+    """The AES key in ``path``: one line of 32, 48 or 64 hex digits.  A missing or malformed file is one
+    :class:`ConfigError` line (the CLI prints it and exits 1)."""
+    try:
+        text = Path(path).read_text(encoding="ascii").strip()
+    except (OSError, UnicodeDecodeError) as err:
+        reason = err.strerror if isinstance(err, OSError) and err.strerror else "not ASCII text"
+        raise ConfigError(f"--key {path}: cannot read the key file: {reason}") from None
+    try:
+        key = binascii.unhexlify(text)
+    except (binascii.Error, ValueError):
+        key = b""
+    if len(key) not in KEY_BYTES:
+        raise ConfigError(f"--key {path}: expected one line of 32, 48 or 64 hex digits (an AES key)")
+    return key
+
+
+class SecOc:
+    """One node's secured send and receive side: its own freshness state per message, one key.
+
+    ``secured`` maps a frame ID to ``(data_id, pdu_length, auth_bytes)``.
+    """
+
+    def __init__(self, key: bytes, secured: dict[int, tuple[int, int, int]]) -> None:
+        if len(key) not in KEY_BYTES:
+            raise ConfigError("SecOC key: 16, 24 or 32 bytes")
+        # imported here: a bench without a key does not load the cryptography package
+        from cryptography.hazmat.primitives.ciphers import algorithms
+        from cryptography.hazmat.primitives.cmac import CMAC
+
+        self._base: Any = CMAC(algorithms.AES(key))  # copied per frame: the key schedule is done once
+        self.secured = dict(secured)
+        self._tx_fv: dict[int, int] = {}
+        self._rx_fv: dict[int, int] = {}
+        self.tries = 0  # MACs computed on receive (a forged frame costs up to the window's width)
+
+    def mac(self, data_id: int, pdu: bytes | bytearray, freshness: int) -> bytes:
+        """The full 16-byte CMAC of one PDU."""
+        c = self._base.copy()
+        c.update(data_id.to_bytes(2, "big") + bytes(pdu) + freshness.to_bytes(8, "big"))
+        return c.finalize()
+
+    def protect(self, frame_id: int, data: bytes | bytearray, now_ms: int) -> bytes | bytearray:
+        """The secured PDU of ``data`` sent at ``now_ms``; other IDs and lengths as they are (a fault may
+        send a frame of the wrong length: the receiver judges it as without a key)."""
+        entry = self.secured.get(frame_id)
+        if entry is None or len(data) != entry[1]:
+            return data
+        data_id, _, n = entry
+        fv = self._tx_fv.get(frame_id, -1) + 1
+        if now_ms > fv:
+            fv = now_ms
+        self._tx_fv[frame_id] = fv
+        return bytes(data) + self.mac(data_id, data, fv)[:n]
+
+    def verify(self, frame_id: int, data: bytes | bytearray, now_ms: int) -> bytes | bytearray | None:
+        """The authentic PDU of a received frame, None if it does not verify (WRONG_MAC); a frame of
+        another length than the PDU's or the secured PDU's comes back as it is (WRONG_LENGTH downstream)."""
+        entry = self.secured.get(frame_id)
+        if entry is None:
+            return data
+        data_id, length, n = entry
+        size = len(data)
+        if size != length + n:
+            return None if size == length else data
+        pdu = bytes(data[:length])
+        tag = bytes(data[length:])
+        last = self._rx_fv.get(frame_id)
+        lo = now_ms - PAST_MS if last is None or last < now_ms - PAST_MS else last + 1
+        if lo < 0:
+            lo = 0  # freshness starts at 0
+        for fv in range(lo, now_ms + FUTURE_MS + 1):
+            self.tries += 1
+            if hmac.compare_digest(self.mac(data_id, pdu, fv)[:n], tag):
+                self._rx_fv[frame_id] = fv
+                return pdu
+        return None
