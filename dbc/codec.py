@@ -19,7 +19,7 @@ them in :attr:`Codec.raw` and a :class:`Receiver` hands them on as they are
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from functools import cache
 from importlib import resources
@@ -262,7 +262,8 @@ class Receiver:
     ) -> None:
         self.codec = codec
         self.now = 0.0  # bench time of the poll (set by the bus port)
-        self.now_ms = 0  # freshness time base of the poll, ms (set by the bus port when secoc is used)
+        self.now_ms = 0  # freshness time of the poll, ms (set by the bus port when secoc is used)
+        self.clock: Callable[[], float] | None = None  # or a clock (s) read at each verification (real time)
         self.secoc = secoc
         wanted = names if names is not None else tuple(codec.specs)
         raw = tuple(n for n in wanted if n in codec.raw)
@@ -298,7 +299,8 @@ class Receiver:
         spec, seq = entry
         secoc = self.secoc
         if secoc is not None and frame_id in secoc.secured:
-            pdu = secoc.verify(frame_id, data, self.now_ms)
+            clock = self.clock
+            pdu = secoc.verify(frame_id, data, self.now_ms if clock is None else int(clock() * 1000.0 + 1e-6))
             if pdu is None:
                 return Decoded(spec.name, _EMPTY, E2EStatus.WRONG_MAC)
             data = pdu

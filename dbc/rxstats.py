@@ -69,6 +69,7 @@ class RxStats:
     foreign: int = 0  # frames on one of this node's own transmit IDs that this node did not send
     foreign_ids: dict[int, int] = field(default_factory=dict)  # the same per identifier
     dropped_overflow: int = 0  # frames left for the next tick by the per-tick bound
+    backlog: int = 0  # frames queued before the node's first tick, dropped unread (real-time processes)
 
     def counters(self, name: str) -> RxCounters:
         """The counters of ``name`` (created on first use)."""
@@ -88,6 +89,7 @@ class RxStats:
             "fd_frames": self.fd_frames,
             "own_echo": self.own_echo,
             "foreign": self.foreign,
+            "backlog": self.backlog,
             **{f"foreign_{fid:03X}": n for fid, n in sorted(self.foreign_ids.items())},
         }
         return out

@@ -16,16 +16,17 @@ decide the MAC length: WG_Command 4 bytes (32 bits), WG_Feedback and
 WG_Demand 2 bytes (16 bits).
 
 **Freshness** is a time stamp, not transmitted: the sender's millisecond on
-the host's CLOCK_MONOTONIC (bench time in simulated time), made strictly
+the host's CLOCK_MONOTONIC, read as the frame is sent (bench time in
+simulated time; the receiver reads the clock as it verifies), made strictly
 increasing per message (two frames of one message in one millisecond take
 the next value).  The receiver tries the values after the last one it
 accepted for that message and within [now - :data:`PAST_MS`, now +
 :data:`FUTURE_MS`] of its own clock, oldest first: a genuine frame verifies
 at the first or second try; a replayed frame (an old freshness) or a frame
 held back longer than :data:`PAST_MS` verifies at none.  A forged frame is
-tried against the same few values (2 on a steady 1 ms stream): with a
-16-bit MAC one forgery in about 30 000 passes by chance, with 32 bits one
-in 2 000 000 000; every one that fails is counted and raises a DTC.  Nodes must share
+tried against the same few values (4 on a steady 1 ms stream): with a
+16-bit MAC one forgery in about 16 000 passes by chance, with 32 bits one
+in 1 000 000 000; every one that fails is counted and raises a DTC.  Nodes must share
 the time base: every process of one host does; across hosts a synchronised
 clock is needed (AUTOSAR's StbM), which the bench does not provide.
 
@@ -45,8 +46,8 @@ from typing import Any
 
 from dbc.errors import ConfigError
 
-PAST_MS = 50  # a frame older than this (a host stall, a frame held back) no longer verifies
-FUTURE_MS = 1  # a sender's freshness may run this far ahead (two frames of one message in one ms)
+PAST_MS = 250  # a frame older than this no longer verifies (host stalls of 100 ms were seen on a loaded 2-core VM)
+FUTURE_MS = 3  # a sender's freshness may run this far ahead (ticks that bunch after a late one: frames in one ms)
 KEY_BYTES = (16, 24, 32)  # AES-128, -192, -256
 
 

@@ -44,6 +44,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     help_text = "real time: play the vehicle side (position demand, engine speed, profiles)"
     p = subparsers.add_parser("demand", help=help_text, description=help_text)
     add_bus_arguments(p)
+    _add_key(p)
     p.add_argument("position", type=percent, nargs="?", help="closed-loop position demand in %% (100 = closed)")
     p.add_argument("--profile", type=Path, help="time,demand,rpm[,throttle] steps (text/CSV or .json)")
     p.add_argument(
@@ -65,6 +66,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     help_text = "real time: start emulator and ECU as child processes and supervise them"
     p = subparsers.add_parser("bench", help=help_text, description=help_text)
     add_bus_arguments(p)
+    _add_key(p)
     _add_actuator(p)
     add_seed_argument(p, None, "unit serial for emulator and ECU calibration; omitted: nominal unit")
     _add_files(p)
@@ -90,8 +92,24 @@ def _add_files(p: argparse.ArgumentParser) -> None:
     add_calibration_argument(p)
 
 
+def _add_key(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--key",
+        type=Path,
+        help="authenticate WG_Command, WG_Feedback and WG_Demand with this bench key "
+        "(one line of 32/48/64 hex digits: AES-CMAC, dbc/secoc.py); every node of the bench needs it",
+    )
+
+
+def _key(args: argparse.Namespace) -> bytes | None:
+    from dbc.secoc import load_key
+
+    return load_key(args.key) if args.key is not None else None
+
+
 def _add_node_arguments(p: argparse.ArgumentParser) -> None:
     add_bus_arguments(p)
+    _add_key(p)
     _add_actuator(p)
     add_seed_argument(p, None, "unit serial; omitted: the nominal unit")
     _add_files(p)
@@ -126,13 +144,15 @@ def _serve(build: NodeBuilder, args: argparse.Namespace, script: Script | None =
 def _emulator(args: argparse.Namespace) -> int:
     from harness.realtime.process import build_emulator
 
-    return _serve(build_emulator(args.seed, args.actuator, args.fault_injection, unit=args.unit), args)
+    return _serve(build_emulator(args.seed, args.actuator, args.fault_injection, unit=args.unit, key=_key(args)), args)
 
 
 def _ecu(args: argparse.Namespace) -> int:
     from harness.realtime.process import build_ecu
 
-    return _serve(build_ecu(args.seed, args.actuator, unit=args.unit, calibration=args.calibration), args)
+    return _serve(
+        build_ecu(args.seed, args.actuator, unit=args.unit, calibration=args.calibration, key=_key(args)), args
+    )
 
 
 def _demand(args: argparse.Namespace) -> int:
@@ -140,6 +160,7 @@ def _demand(args: argparse.Namespace) -> int:
     from harness.nodes.demand_profile import Step, load_profile
     from harness.realtime.process import build_vehicle, play
 
+    key = _key(args)
     if (args.position is None) == (args.profile is None):
         raise ConfigError("give a position demand or --profile (one of them)")
     if args.profile is not None:
@@ -148,7 +169,7 @@ def _demand(args: argparse.Namespace) -> int:
     else:
         steps = [Step(0.0, args.position, args.rpm, args.throttle if args.rpm is not None else None)]
         end = args.duration
-    return _serve(build_vehicle(), args, lambda node: play(node, steps, args.throttle, end))
+    return _serve(build_vehicle(key=key), args, lambda node: play(node, steps, args.throttle, end))
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -157,6 +178,9 @@ def _bench(args: argparse.Namespace) -> int:
     from harness.realtime.procs import Child, supervise, wgbench_argv
 
     common = BusOptions.from_namespace(args).argv()
+    if args.key is not None:
+        _key(args)  # a bad key file is one line here, not in each child
+        common += ["--key", str(args.key.resolve())]
     unit = ["--actuator", args.actuator] + (["--seed", str(args.seed)] if args.seed is not None else [])
     unit += scheduling_from_namespace(args).argv()
     unit += ["--unit", str(args.unit.resolve())] if args.unit is not None else []

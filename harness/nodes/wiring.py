@@ -21,6 +21,7 @@ through the period.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 import can
@@ -64,6 +65,7 @@ def port_for(
     tap: Tap | None = None,
     receiver: FrameDecoder | None = None,
     key: bytes | None = None,
+    realtime: bool = False,
 ) -> BusPort:
     """The bus port of ``step``: its receive and transmit sets, ``tap`` on every frame, an optional receiver;
     with ``key`` its secured messages are authenticated (:mod:`dbc.secoc`, a SecOC state of its own)."""
@@ -77,6 +79,7 @@ def port_for(
         tap=tap,
         receiver=receiver,
         secoc=secoc,
+        freshness_clock=time.monotonic if realtime else None,  # one host's processes share CLOCK_MONOTONIC
     )
 
 
@@ -92,4 +95,4 @@ def node_for(
 ) -> Node:
     """``step`` on ``bus`` at its phase for the runtime (real time, or simulated time); ``key``: SecOC on."""
     phase = (REALTIME_PHASE_S if realtime else SIM_PHASE_S)[step.name]
-    return Node(step, clock, port_for(step, bus, codec, tap, key=key), phase)
+    return Node(step, clock, port_for(step, bus, codec, tap, key=key, realtime=realtime), phase)

@@ -69,8 +69,10 @@ def build_emulator(
     actuator: str = "electric",
     fault_injection: bool = False,
     unit: Unit | Path | str | None = None,
+    key: bytes | None = None,
 ) -> NodeBuilder:
-    """Builder of the emulator node for unit ``seed`` (None: the nominal unit), or ``unit`` (a unit file)."""
+    """Builder of the emulator node for unit ``seed`` (None: the nominal unit), or ``unit`` (a unit file);
+    ``key``: authenticated frames (:mod:`dbc.secoc`)."""
     unit = _unit(seed, unit)
 
     def build(clock: Clock, bus: can.BusABC) -> Node:
@@ -78,7 +80,7 @@ def build_emulator(
         step = wiring.emulator_step(
             codec, unit, actuator=actuator, noise_seed=seed or 0, fault_injection=fault_injection
         )
-        return wiring.node_for(step, clock, bus, codec, realtime=True)
+        return wiring.node_for(step, clock, bus, codec, realtime=True, key=key)
 
     return build
 
@@ -88,6 +90,7 @@ def build_ecu(
     actuator: str = "electric",
     unit: Unit | Path | str | None = None,
     calibration: EcuConfig | Path | str | None = None,
+    key: bytes | None = None,
 ) -> NodeBuilder:
     """Builder of the ECU node: ``calibration`` (a calibration file; default the ECU's own), its stop
     voltages the EOL sheet of ``unit`` or unit ``seed`` (:func:`ecu_calibration`), or the file's without either."""
@@ -96,21 +99,23 @@ def build_ecu(
     base = calibration or EcuConfig()
     stops = base.calibration if calibration is not None and unit is None and seed is None else None
     the_unit = _unit(seed, unit) if unit is not None else None
-    config = replace(base, calibration=stops or ecu_calibration(seed, the_unit), actuator=actuator)
+    config = replace(
+        base, calibration=stops or ecu_calibration(seed, the_unit), actuator=actuator, authenticated=key is not None
+    )
 
     def build(clock: Clock, bus: can.BusABC) -> Node:
         codec = default_codec()
-        return wiring.node_for(wiring.ecu_step(codec, config), clock, bus, codec, realtime=True)
+        return wiring.node_for(wiring.ecu_step(codec, config), clock, bus, codec, realtime=True, key=key)
 
     return build
 
 
-def build_vehicle(tap: Callable[[can.Message], None] | None = None) -> NodeBuilder:
-    """Builder of the vehicle-side node (demand, engine operating point)."""
+def build_vehicle(tap: Callable[[can.Message], None] | None = None, key: bytes | None = None) -> NodeBuilder:
+    """Builder of the vehicle-side node (demand, engine operating point); ``key``: authenticated WG_Demand."""
 
     def build(clock: Clock, bus: can.BusABC) -> Node:
         codec = default_codec()
-        return wiring.node_for(wiring.vehicle_step(codec), clock, bus, codec, realtime=True, tap=tap)
+        return wiring.node_for(wiring.vehicle_step(codec), clock, bus, codec, realtime=True, tap=tap, key=key)
 
     return build
 
@@ -205,6 +210,7 @@ async def serve_node(
             loop.add_signal_handler(sig, stop.set)
         quiet_gc()
         await clock.start_on_grid()
+        node.port.discard_backlog()  # what queued while the node was built: stale before its first tick
         t0, c0 = time.monotonic(), time.process_time()
         helper: asyncio.Task[None] | None = None
         try:

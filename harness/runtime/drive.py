@@ -50,8 +50,6 @@ class Node:
     def tick(self, now: float) -> None:
         """One period: poll the port, run the step, send what it returned.  Does not block."""
         port = self.port
-        if port.secoc is not None:
-            port.time_base = getattr(self.clock, "epoch", 0.0)  # freshness on the host's CLOCK_MONOTONIC
         frames = self.step.step(now, self.k, port.poll(now), port.stats, self.loop_stats)
         send = port.send_frame
         for fid, data in frames:

@@ -36,6 +36,7 @@ class BusPort:
         tap: Callable[[can.Message], None] | None = None,
         receiver: FrameDecoder | None = None,
         secoc: SecOc | None = None,
+        freshness_clock: Callable[[], float] | None = None,
     ) -> None:
         self.bus = bus
         self.codec = codec
@@ -45,7 +46,11 @@ class BusPort:
         self.receiver: FrameDecoder = receiver if receiver is not None else Receiver(codec, self.rx_names, secoc=secoc)
         # authenticated frames (a key): the send side's freshness state; the receive side's is the receiver's
         self.secoc = secoc
-        self.time_base = 0.0  # freshness time base: bench time + this = the host's CLOCK_MONOTONIC (Node sets it)
+        # the freshness time base (seconds): None the bench time of the tick (simulated time: nothing arrives
+        # during a tick); in real time the host's CLOCK_MONOTONIC, read at each send and each verification
+        self.freshness_clock = freshness_clock
+        if secoc is not None and freshness_clock is not None and hasattr(self.receiver, "clock"):
+            self.receiver.clock = freshness_clock
         self._timed = hasattr(self.receiver, "now")  # a receiver that re-synchronises event frames by time
         self._own_ids = frozenset(codec.frame_id(n) for n in self.tx_names)
         self.max_rx_per_poll = max_rx_per_poll
@@ -77,7 +82,7 @@ class BusPort:
             receiver = self.receiver
             receiver.now = now  # type: ignore[attr-defined]  # _timed: it has the attribute
             if self.secoc is not None:
-                receiver.now_ms = int((now + self.time_base) * 1000.0 + 1e-6)  # type: ignore[attr-defined]
+                receiver.now_ms = int(now * 1000.0 + 1e-6)  # type: ignore[attr-defined]
         source = self._fd_source
         if source is not None:
             n = int(getattr(source, "fd_dropped", 0))
@@ -96,6 +101,20 @@ class BusPort:
             self._sent,
         )
 
+    def discard_backlog(self, limit: int = 100_000) -> int:
+        """Drop what the bus queued before the node's first tick (a process that took seconds to build its
+        node would otherwise start on seconds-old frames); counted in ``stats.backlog``."""
+        n = 0
+        for _ in range(limit):
+            try:
+                if self.bus.recv(0.0) is None:
+                    break
+            except can.CanError:
+                pass
+            n += 1
+        self.stats.backlog += n
+        return n
+
     @property
     def own_echoes(self) -> int:
         """Own frames received back: dropped here by ID, plus those the bus dropped itself (udp_multicast)."""
@@ -104,7 +123,8 @@ class BusPort:
     def send_frame(self, fid: int, data: bytes | bytearray, now: float) -> can.Message:
         """Put one raw frame on the bus (counted; a bus error is counted, not raised)."""
         if self.secoc is not None:
-            data = self.secoc.protect(fid, data, int((now + self.time_base) * 1000.0 + 1e-6))
+            clock = self.freshness_clock
+            data = self.secoc.protect(fid, data, int((clock() if clock is not None else now) * 1000.0 + 1e-6))
         sent = self._sent
         if sent is not None and fid in self._own_ids:
             sent[(fid, bytes(data))] = None
