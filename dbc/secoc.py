@@ -20,13 +20,17 @@ the host's CLOCK_MONOTONIC, read as the frame is sent (bench time in
 simulated time; the receiver reads the clock as it verifies), made strictly
 increasing per message (two frames of one message in one millisecond take
 the next value).  The receiver tries the values after the last one it
-accepted for that message and within [now - :data:`PAST_MS`, now +
-:data:`FUTURE_MS`] of its own clock, oldest first: a genuine frame verifies
-at the first or second try; a replayed frame (an old freshness) or a frame
-held back longer than :data:`PAST_MS` verifies at none.  A forged frame is
-tried against the same few values (4 on a steady 1 ms stream): with a
-16-bit MAC one forgery in about 16 000 passes by chance, with 32 bits one
-in 1 000 000 000; every one that fails is counted and raises a DTC.  Nodes must share
+accepted for that message and up to now + :data:`FUTURE_MS` of its own
+clock, no further back than now - :data:`PAST_MS`, oldest first: a genuine
+frame verifies at the first or second try, frames queued while the
+receiver was held up each at the next few; a replayed frame (an old
+freshness) verifies at none.  A forged frame is tried against every value
+of that window: 4 on a steady 1 ms stream, so that with a 16-bit MAC one
+forgery in about 16 000 passes by chance, with 32 bits one in
+1 000 000 000; every one that fails is counted and raises a DTC.  Once the
+genuine sender has been silent the window is 250 values (about 0.4 ms of
+CPU per forged frame), so a poll computes at most :data:`TRIES_PER_POLL`
+MACs and drops (counts) the rest: a flood cannot stall the node.  Nodes must share
 the time base: every process of one host does; across hosts a synchronised
 clock is needed (AUTOSAR's StbM), which the bench does not provide.
 
@@ -48,6 +52,7 @@ from dbc.errors import ConfigError
 
 PAST_MS = 250  # a frame older than this no longer verifies (host stalls of 100 ms were seen on a loaded 2-core VM)
 FUTURE_MS = 3  # a sender's freshness may run this far ahead (ticks that bunch after a late one: frames in one ms)
+TRIES_PER_POLL = 1000  # MACs one poll may compute (about 0.5 ms); the bus port renews it before each
 KEY_BYTES = (16, 24, 32)  # AES-128, -192, -256
 
 
@@ -86,6 +91,7 @@ class SecOc:
         self._tx_fv: dict[int, int] = {}
         self._rx_fv: dict[int, int] = {}
         self.tries = 0  # MACs computed on receive (a forged frame costs up to the window's width)
+        self.budget = TRIES_PER_POLL  # MACs left for this poll
 
     def mac(self, data_id: int, pdu: bytes | bytearray, freshness: int) -> bytes:
         """The full 16-byte CMAC of one PDU."""
@@ -123,6 +129,9 @@ class SecOc:
         if lo < 0:
             lo = 0  # freshness starts at 0
         for fv in range(lo, now_ms + FUTURE_MS + 1):
+            if self.budget <= 0:
+                return None  # this poll's tries are spent: a flood of bad frames does not stall the node
+            self.budget -= 1
             self.tries += 1
             if hmac.compare_digest(self.mac(data_id, pdu, fv)[:n], tag):
                 self._rx_fv[frame_id] = fv

@@ -19,7 +19,7 @@ import pytest
 from dbc.codec import EVENT_RESYNC_S, Codec, Receiver, default_codec
 from dbc.e2e import E2EStatus
 from dbc.errors import ConfigError
-from dbc.secoc import FUTURE_MS, PAST_MS, SecOc, load_key
+from dbc.secoc import FUTURE_MS, PAST_MS, TRIES_PER_POLL, SecOc, load_key
 from ecu.app import Mode, Request
 from ecu.diagnostics import DtcId
 from emulator.faults import FaultId
@@ -334,3 +334,13 @@ async def test_a_second_injector_is_accepted_and_dropped_requests_are_refused() 
         _, fs = bench.trace.message("HIL_FaultStatus")
         assert fs["FaultStatus_Refused"][-1] == 1
         assert bench.nodes["emulator"].port.stats.counters("HIL_FaultInject").repeated == 1
+
+
+def test_a_flood_of_forged_frames_costs_a_poll_at_most_its_budget() -> None:
+    rx = SecOc(KEY, CODEC.secured())
+    _, pdu = CODEC.encode("WG_Command", FORGED_CLOSE, 0)
+    forged = pdu + b"\0\0\0\0"
+    rx.budget = TRIES_PER_POLL
+    for _ in range(50):  # the genuine sender silent: every forged frame would try the whole window
+        assert rx.verify(CMD_ID, forged, 10_000) is None
+    assert rx.tries == TRIES_PER_POLL < 50 * (PAST_MS + FUTURE_MS + 1)

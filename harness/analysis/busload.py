@@ -68,22 +68,24 @@ def dbc_bitrate(codec: Codec) -> int:
     return int(attr.value) if attr is not None else 500_000
 
 
-def bus_load(codec: Codec | None = None, bitrate: int | None = None) -> BusLoad:
-    """Load of every message of the DBC at its cycle time."""
+def bus_load(codec: Codec | None = None, bitrate: int | None = None, secoc: bool = False) -> BusLoad:
+    """Load of every message of the DBC at its cycle time; ``secoc``: with a key (secured PDUs carry their MAC,
+    DBC attribute ``SecOC_AuthBytes``)."""
     codec = codec or default_codec()
     rate = bitrate or dbc_bitrate(codec)
     rows = []
     for spec in sorted(codec.specs.values(), key=lambda s: s.frame_id):
         cycle = spec.cycle_time_s
         per_s = 1.0 / cycle if cycle else 0.0
+        length = spec.length + (spec.auth_bytes if secoc else 0)
         rows.append(
             MessageLoad(
                 spec.name,
                 spec.frame_id,
-                spec.length,
+                length,
                 cycle,
-                per_s * frame_bits(spec.length),
-                per_s * frame_bits(spec.length, worst_case=True),
+                per_s * frame_bits(length),
+                per_s * frame_bits(length, worst_case=True),
             )
         )
     return BusLoad(rate, tuple(rows))

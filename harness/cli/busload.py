@@ -12,11 +12,12 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     help_text = "bus load the DBC's cycle times imply, nominal and with worst-case bit stuffing"
     p = subparsers.add_parser("busload", help=help_text, description=help_text)
     p.add_argument("--bitrate", type=positive_int, help="bit/s (default: the DBC's Baudrate, 500000)")
+    p.add_argument("--secoc", action="store_true", help="with a key (--key): secured PDUs with their MAC bytes")
     p.set_defaults(handler=_busload)
 
 
 def _busload(args: argparse.Namespace) -> int:
     from harness.analysis.busload import bus_load, format_bus_load
 
-    print(format_bus_load(bus_load(bitrate=args.bitrate)))
+    print(format_bus_load(bus_load(bitrate=args.bitrate, secoc=args.secoc)))
     return 0

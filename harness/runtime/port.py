@@ -15,7 +15,7 @@ import can
 from dbc.codec import Codec, Decoded, Receiver
 from dbc.e2e import E2EStatus
 from dbc.rxstats import RxStats
-from dbc.secoc import SecOc
+from dbc.secoc import TRIES_PER_POLL, SecOc
 from harness.buses.frames import tx_frame
 from harness.runtime.rx import FrameDecoder, drain
 
@@ -83,6 +83,7 @@ class BusPort:
             receiver.now = now  # type: ignore[attr-defined]  # _timed: it has the attribute
             if self.secoc is not None:
                 receiver.now_ms = int(now * 1000.0 + 1e-6)  # type: ignore[attr-defined]
+                self.secoc.budget = TRIES_PER_POLL
         source = self._fd_source
         if source is not None:
             n = int(getattr(source, "fd_dropped", 0))
