@@ -69,6 +69,8 @@ class SignalTable:
             view = self.views[frame_id] = MessageView(spec.name, frame_id, t_first=t)
         view.count += 1
         view.t_last = t
+        if spec.auth_bytes and len(data) == spec.length + spec.auth_bytes:
+            data = data[: spec.length]  # a secured PDU (a bench with --key): shown, its MAC not checked
         decoded = self.receiver.decode(frame_id, data)
         view.status = decoded.status
         view.counters.count(decoded.status, decoded.lost)
