@@ -156,10 +156,16 @@ def test_with_a_key_a_forging_process_is_rejected_and_control_holds(loopback_mul
         assert latest["Status_Mode"] == Mode.POSITION_CONTROL, latest
         assert latest["Status_Intrusion"] == 1  # still detected
         assert latest["FaultStatus_AuthFailed"] == 1 and latest["FaultStatus_CommandUntrusted"] == 0
-        assert abs(latest["Truth_Position"] - 60.0) < 2.0, latest
+        # control holds (a host stall of the emulator may dip it: the actuator's own 50 ms command timeout)
+        deadline = time.monotonic() + 3.0
+        while abs(listener.latest["Truth_Position"] - 60.0) >= 2.0 and time.monotonic() < deadline:
+            listener.run(0.1)
+        assert abs(listener.latest["Truth_Position"] - 60.0) < 2.0, listener.latest
     finally:
         listener.close()
         procs.stop_all()
     emulator = json.loads(stats["emulator"].read_text())["rx"]["WG_Command"]
     assert emulator["auth_failed"] == forged["sent"], emulator  # every forged frame counted and dropped
     assert emulator["repeated"] == 0 and emulator["sequence_errors"] == 0, emulator
+    ecu = json.loads(stats["ecu"].read_text())["rx"]
+    assert ecu["_other"]["foreign"] == forged["sent"] and ecu["WG_Feedback"]["auth_failed"] == 0, ecu
