@@ -344,3 +344,50 @@ def test_a_flood_of_forged_frames_costs_a_poll_at_most_its_budget() -> None:
     for _ in range(50):  # the genuine sender silent: every forged frame would try the whole window
         assert rx.verify(CMD_ID, forged, 10_000) is None
     assert rx.tries == TRIES_PER_POLL < 50 * (PAST_MS + FUTURE_MS + 1)
+
+
+class EchoingBus(can.BusABC):
+    """A bus that hands a node's own frames back as received (``is_rx`` true), as python-can's udp_multicast."""
+
+    def __init__(self) -> None:
+        super().__init__(channel="echo")
+        self.queue: list[can.Message] = []
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.queue.append(can.Message(arbitration_id=msg.arbitration_id, data=bytes(msg.data), is_extended_id=False))
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return (self.queue.pop(0) if self.queue else None), False
+
+
+def test_own_echoes_with_is_rx_true_are_told_from_forged_frames_by_what_was_sent() -> None:
+    from harness.runtime.port import BusPort
+
+    bus = EchoingBus()
+    port = BusPort(bus, CODEC, ("WG_Feedback",), ("WG_Command",))
+    _, own = CODEC.encode("WG_Command", FORGED_CLOSE, 5)
+    port.send_frame(CMD_ID, own, 0.0)
+    _, forged = CODEC.encode("WG_Command", FORGED_CLOSE, 6)
+    bus.queue.append(can.Message(arbitration_id=CMD_ID, data=forged, is_extended_id=False))
+    bus.queue.append(can.Message(arbitration_id=CMD_ID, data=own, is_extended_id=False))  # a replay of it
+    port.poll(0.001)
+    assert port.stats.own_echo == 1  # the echo, once
+    assert port.stats.foreign == 2 and port.stats.foreign_ids == {CMD_ID: 2}  # the forgery and the replay
+    bus.shutdown()
+
+
+@pytest.mark.asyncio
+async def test_the_intrusion_dtc_is_read_over_uds_and_cleared_with_the_others() -> None:
+    from ecu.uds import UdsServer
+
+    async with SimBench(seed=1, start_pct=60.0) as bench:
+        bench.engine(2400, 25)
+        bench.demand(60.0)
+        await bench.run_for(0.2)
+        await _attack(bench, bench.now, bench.now + 0.05)
+        app = bench.ecu.app
+        uds = UdsServer()
+        response = uds.handle(bench.now, b"\x19\x02\x08", False, app, None)  # type: ignore[arg-type]
+        assert response is not None and (0xF00096).to_bytes(3, "big") + b"\xaf" in response  # failed, confirmed, MIL
+        assert uds.handle(bench.now, b"\x14\xff\xff\xff", False, app, None) == b"\x54"  # type: ignore[arg-type]
+        assert not app.security.intrusion and not app.security.safe_state
