@@ -55,6 +55,7 @@ BUS_MODULES = frozenset(
         "test_realtime_multiproc.py",
         "test_realtime_units.py",
         "test_results.py",
+        "test_security_multiproc.py",
         "test_send.py",
         "test_total_multiproc.py",
         "test_udpbus.py",
