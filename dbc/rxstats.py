@@ -26,6 +26,11 @@ class RxCounters:
     refused: int = 0  # passed E2E, but the application refused the values (e.g. an impossible request)
     auth_failed: int = 0  # authenticated frames (SecOC, dbc.secoc) whose MAC did not verify: dropped, not an E2E error
 
+    def reset(self) -> None:
+        """Every counter back to zero (RESET_STATS)."""
+        self.ok = self.lost = self.repeated = self.sequence_errors = self.crc_errors = 0
+        self.length_errors = self.out_of_range = self.refused = self.auth_failed = 0
+
     def count(self, status: E2EStatus, lost: int) -> None:
         """Account one received frame."""
         if status is E2EStatus.OK:
@@ -77,6 +82,14 @@ class RxStats:
         if c is None:
             c = self.per_message[name] = RxCounters()
         return c
+
+    def reset(self) -> None:
+        """Every counter back to zero, in place (RESET_STATS: whoever holds a message's counters keeps them)."""
+        for c in self.per_message.values():
+            c.reset()
+        self.unknown_id = self.malformed = self.fd_frames = self.own_echo = self.foreign = 0
+        self.dropped_overflow = self.backlog = 0
+        self.foreign_ids.clear()
 
     def summary(self) -> dict[str, dict[str, int]]:
         """Plain-dict view for printing."""

@@ -35,6 +35,8 @@ class LoopView(Protocol):
 
     def recent_percentiles(self) -> tuple[float, float]: ...
 
+    def reset(self) -> None: ...
+
 
 class Step(Protocol):
     """A node's pure step; its driver calls :meth:`step` once per period."""

@@ -108,6 +108,7 @@ class EcuApp:
         self.demand_pct = 0.0
         self.demand_duty_pct = 50.0
         self.request = 0
+        self.reset_stats = False  # RESET_STATS received: the node step resets its counters
         self.voltage_v: float | None = None
         self.t_feedback: float | None = None
         self.engine_rpm = 0.0
@@ -166,6 +167,8 @@ class EcuApp:
         self.demand_duty_pct = duty_pct
         if request == Request.CLEAR_DTC:
             self.clear_dtcs()
+        elif request == Request.RESET_STATS:
+            self.reset_stats = True
         elif request == Request.AUTOFIND and self._can_autofind and self.autofind is None:
             self._autofind_pending = True
 

@@ -113,6 +113,12 @@ class EcuStep:
         app.on_feedback_e2e(now, fb_ok, fb_bad)
         if rx.foreign != self._foreign or (self.app.cfg.authenticated and _auth_failed(rx) != self._auth_failed):
             self._intrusion(now, rx)
+        if app.reset_stats:  # RESET_STATS: the receive and loop counters the ECU publishes start again
+            app.reset_stats = False
+            rx.reset()
+            loop.reset()
+            self._fb_ok = self._fb_bad = 0
+            self._foreign = self._foreign_cmd = self._auth_failed = 0
         energised, duty = app.step(now)
         out = self.out
         out.send("WG_Command", {"Command_Mode": 1 if energised else 0, "Command_Duty": min(max(duty, 0.0), 100.0)})

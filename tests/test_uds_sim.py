@@ -268,3 +268,29 @@ def test_a_10_hz_tester_leaves_the_loop_and_the_control_unchanged() -> None:
     assert polled[-1][0x0101]["position_pct"] == pytest.approx(80.0, abs=1.0)
     assert busy_loop == pytest.approx(quiet_loop, abs=1e-9)  # on time; the tester's timers add rounding only
     assert busy_pos == quiet_pos  # the valve moved exactly as without the tester
+
+
+@pytest.mark.asyncio
+async def test_reset_stats_request_zeroes_the_ecus_published_counters() -> None:
+    """Demand_Request RESET_STATS: the ECU's receive and loop counters start again (ECU_RxStats shows it)."""
+    import can
+
+    from dbc.values import DemandRequest
+    from harness.sim import SimBench
+
+    async with SimBench(seed=1, start_pct=50.0) as bench:
+        bench.demand(50.0)
+        bus = bench.open_bus()
+        try:
+            for _ in range(5):  # WG_Demand with a CRC that cannot be right: counted as CRC errors
+                bus.send(can.Message(arbitration_id=0x210, data=bytes([0x5A, 0, 0, 0, 0, 0]), is_extended_id=False))
+                await bench.run_for(0.01)
+        finally:
+            bus.shutdown()
+        await bench.run_for(0.9)  # every RxStats row published at least twice
+        t_reset = bench.now
+        bench.vehicle.send_request(int(DemandRequest.RESET_STATS))
+        await bench.run_for(1.0)
+        t, crc = bench.trace.signal("RxStats_CrcErrors")
+        assert crc[t < t_reset].max() >= 5
+        assert crc[t > t_reset + 0.1].max() == 0

@@ -35,6 +35,13 @@ class LoopStats:
         else:  # keep a uniform-in-time reservoir cheaply: overwrite cyclically
             self._samples[self.ticks % self.max_samples] = lateness_s
 
+    def reset(self) -> None:
+        """Start counting afresh (RESET_STATS)."""
+        self.ticks = self.skipped = self.late = 0
+        self.max_s = 0.0
+        self._samples.clear()
+        self._recent.clear()
+
     def percentile(self, q: float) -> float:
         """Lateness percentile ``q`` (0..100) in seconds; 0 without samples."""
         if not self._samples:
