@@ -194,3 +194,16 @@ def test_shipped_sweep_specs_load() -> None:
     assert len(sweep.cases(population)) == 200
     faults = sweep.load_spec(ROOT / "params" / "sweep-faults.toml")
     assert len(sweep.cases(faults)) == 20 * len(CASES)
+
+
+def test_summary_bins_a_continuous_factor_and_lists_every_named_level() -> None:
+    rows = [
+        {"index": i, "seed": 0, "fault": f"fault {i % 17}", "electric.K_motor": 14.0 + 0.5 * i, "passed": i % 3 != 0}
+        for i in range(34)
+    ]
+    text = sweeptable.summary(rows, "s.toml", Path("out"))
+    assert "cases passed: 22/34 (64.7 %)" in text
+    fault_line = next(line for line in text.splitlines() if line.startswith("  fault:"))
+    assert fault_line.count("%") == 17  # a named factor: every level
+    k_line = next(line for line in text.splitlines() if line.startswith("  electric.K_motor:"))
+    assert k_line.count("%") == 4  # a continuous one: by quarter of its range

@@ -58,7 +58,8 @@ def summary(rows: list[dict[str, Any]], spec: str, out: Path, worst: int = 5) ->
         levels: dict[Any, list[bool]] = {}
         for r in rows:
             levels.setdefault(r.get(name), []).append(bool(r["passed"]))
-        if len(levels) > 12:  # a continuous factor: by quarter of its range
+        numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in levels)
+        if len(levels) > 12 and numeric:  # a continuous factor: by quarter of its range
             values = sorted(float(v) for v in levels)
             lo, hi = values[0], values[-1]
             bins: dict[str, list[bool]] = {}
