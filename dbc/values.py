@@ -84,6 +84,7 @@ class DtcIndex(enum.IntEnum):
     ACTUATOR_FAULT = 7
     ACTUATOR_OVERTEMP = 8
     VACUUM_LOW = 9
+    ECU_WATCHDOG = 10
 
 
 class RxStatsMessage(enum.IntEnum):

@@ -21,7 +21,9 @@ The measured position passes the pulsation filter of eq. (13)
 (:mod:`ecu.pulsation`), retuned from ENG_Status; the controller is told its
 lag.  Both features belong to the electric wastegate (:data:`FEATURES`).
 
-Diagnostics run every sample (:class:`~ecu.monitors.Monitors`); a
+Diagnostics run every sample (:class:`~ecu.monitors.Monitors`), the ECU's
+own watchdog among them (the time since the previous sample: a step that
+comes late by far more than its period is a stall of the ECU itself); a
 Demand_Request CLEAR_DTC clears them.
 """
 
@@ -136,6 +138,7 @@ class EcuApp:
         self._engine_fresh: bool | None = None  # None: not tuned yet
         self.e2e = E2EStateMachine(window=cfg.limits.e2e_window)
         self.reaction = Reaction.NONE
+        self._t_step: float | None = None  # the previous sample: the watchdog measures the gap to it
 
     # --- inputs ---------------------------------------------------------
     def on_feedback(self, t: float, voltage_v: float, motor_fault: bool = False, overtemp: bool = False) -> None:
@@ -151,8 +154,8 @@ class EcuApp:
             e2e.check(True)
         for _ in range(bad_frames):
             e2e.check(False)
-        if not ok_frames and not bad_frames and self.t_feedback is not None and t - self.t_feedback > 0.0025:
-            e2e.check(False)  # no new data although a frame is 1 ms due: tolerant of a frame's jitter
+        if not ok_frames and not bad_frames and self.t_feedback is not None:
+            e2e.no_new_data()  # counted apart: the feedback timeout supervises it in time
 
     def on_demand(self, t: float, mode: int, position_pct: float, request: int, duty_pct: float) -> None:
         self.demand_mode = DemandMode(mode)
@@ -173,7 +176,10 @@ class EcuApp:
     # --- one sample -----------------------------------------------------------
     def step(self, t: float) -> tuple[bool, float]:
         """The command for this sample: (energised, duty %)."""
-        fresh = self.t_feedback is not None and t - self.t_feedback <= self.cfg.feedback_timeout_s
+        t_fb = self.t_feedback
+        fresh = t_fb is not None and t - t_fb <= self.cfg.feedback_timeout_s
+        overdue = t_fb is not None and t - t_fb > self.cfg.limits.feedback_pending_s
+        t_prev, self._t_step = self._t_step, t
         measured = self.calibration.position(self.voltage_v) if self.voltage_v is not None else 0.0
         self.reaction = reaction = self.monitors.sample_values(
             t,
@@ -190,6 +196,8 @@ class EcuApp:
             self.overtemp,
             self.learn_failed,
             self.engine_rpm,
+            overdue,
+            0.0 if t_prev is None else t - t_prev,
         )
         if self.voltage_v is None:
             return self._output(Mode.INIT, False, 50.0)

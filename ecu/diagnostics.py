@@ -20,11 +20,19 @@ bit   name                                        here
 7     warningIndicatorRequested                   while testFailed (the MIL request)
 ====  ==========================================  ========================================
 
-The bench is one operation cycle, so the fault-confirmation threshold is 1:
-a failure that survives its debounce is confirmed at once.  Debounce is
-counter based (as AUTOSAR Dem's counter debouncing): ``fail_after`` failing
-samples in a row qualify the failure, ``heal_after`` passing samples in a row
-clear testFailed.
+Debounce is counter based (as AUTOSAR Dem's counter debouncing):
+``fail_after`` failing samples in a row qualify the failure, ``heal_after``
+passing samples in a row clear testFailed.  The bench is one operation
+cycle, so most monitors confirm a qualified failure at once (confirmation
+threshold 1).  A monitor that debounces in time reports ``confirm=False``
+while the failure is young: the DTC is then testFailed and pending, not
+confirmed, and the reaction is at most recoverable (``ecu.monitors``); it
+confirms when the monitor says the failure has lasted (the feedback
+timeout: pending after 5 ms without a WG_Feedback, confirmed after 20 ms;
+the ECU's watchdog: pending for a step more than 5 ms after the last one,
+confirmed beyond 50 ms).  warningIndicatorRequested is set while a
+confirmed failure is present, so "testFailed without the warning bit" is a
+pending failure that has not (yet) confirmed this time.
 
 Freeze frame and aging (read over UDS, ReadDTCInformation 0x04 / 0x06): the
 moment a DTC is confirmed its :class:`Snapshot` is taken (position, demand,
@@ -70,6 +78,7 @@ DTC_CODES: dict[DtcId, int] = {
     DtcId.ACTUATOR_FAULT: 0x024313,  # P0243-13 circuit open
     DtcId.ACTUATOR_OVERTEMP: 0x02434B,  # P0243-4B over temperature
     DtcId.VACUUM_LOW: 0x024362,  # P0243-62 signal compare failure
+    DtcId.ECU_WATCHDOG: 0x060647,  # P0606-47 control module processor: watchdog / safety uC failure
 }
 
 
@@ -122,10 +131,18 @@ class Dtc:
         """
         return not self._fails and not self.status & (TEST_FAILED | STATUS_AFTER_CLEAR)
 
-    def report(self, t: float, failed: bool | None) -> bool:
+    @property
+    def failed_confirmed(self) -> bool:
+        """testFailed with the failure confirmed this time (warningIndicatorRequested): not merely pending."""
+        return self.status & (TEST_FAILED | WARNING_INDICATOR) == TEST_FAILED | WARNING_INDICATOR
+
+    def report(self, t: float, failed: bool | None, confirm: bool = True) -> bool:
         """One test result at time ``t``: True failed, False passed, None not run.
 
-        Returns whether the status byte changed.
+        ``confirm`` False: a qualified failure sets testFailed and pendingDTC
+        but is not confirmed (yet): a monitor that debounces in time says so
+        while the failure is younger than its confirmation time.  Returns
+        whether the status byte changed.
         """
         if failed is None:
             return False
@@ -134,13 +151,15 @@ class Dtc:
         if failed:
             self._passes = 0
             self._fails += 1
-            if self._fails >= self.fail_after and not st & TEST_FAILED:
-                st |= TEST_FAILED | TEST_FAILED_THIS_CYCLE | PENDING | FAILED_SINCE_CLEAR | WARNING_INDICATOR
-                st |= CONFIRMED  # confirmation threshold 1: the bench is one operation cycle
-                self.occurrences = min(self.occurrences + 1, 255)
-                self.aging = 0
-                if self.confirmed_t is None:
-                    self.confirmed_t = t
+            if self._fails >= self.fail_after:
+                if not st & TEST_FAILED:
+                    st |= TEST_FAILED | TEST_FAILED_THIS_CYCLE | PENDING | FAILED_SINCE_CLEAR
+                    self.occurrences = min(self.occurrences + 1, 255)
+                    self.aging = 0
+                if confirm and not st & WARNING_INDICATOR:
+                    st |= CONFIRMED | WARNING_INDICATOR  # confirmation threshold 1: the bench is one cycle
+                    if self.confirmed_t is None:
+                        self.confirmed_t = t
         else:
             self._fails = 0
             self._passes += 1
@@ -189,20 +208,38 @@ class DiagnosticLimits:
     engine_timeout_s: float = 0.1  # 10 ENG_Status periods
     heal_samples: int = 50
     e2e_window: int = 10
+    # no WG_Feedback for this long (5 periods): FEEDBACK_TIMEOUT pending, confirmed at the feedback timeout
+    feedback_pending_s: float = 0.005
+    # the ECU's own loop: a step this long after the previous one is a stall (pending; 5 periods) ...
+    watchdog_pending_s: float = 0.005
+    # ... and beyond this one it is confirmed: as long as the actuator waits for a command before it
+    # de-energises itself (emulator.step.EmulatorStep.command_timeout_s)
+    watchdog_s: float = 0.05
 
 
 E2EState = values.StatusFeedbackE2E  # ECU_Status.Status_FeedbackE2E, from the DBC (dbc/values.py)
 
 
 class E2EStateMachine:
-    """E2E_SM of AUTOSAR E2E: OK/error counts over a sliding window of checks.
+    """E2E_SM of AUTOSAR E2E: OK/error counts over a sliding window of received frames.
 
-    One :meth:`check` per receive opportunity with ``ok`` True (a frame
-    passed its CRC and counter checks), False (a frame failed them or none
-    arrived when one was due).  NODATA until the first valid frame; INIT
-    until ``min_ok_init`` OK checks; then VALID while the window holds at
-    most ``max_error_valid`` errors and at least ``min_ok_valid`` OKs,
-    INVALID otherwise.
+    One :meth:`check` per received frame with ``ok`` True (it passed its CRC
+    and counter checks) or False (a wrong CRC or length, a REPEATED or
+    WRONG_SEQUENCE counter).  NODATA until the first valid frame; INIT until
+    ``min_ok_init`` OK checks; then VALID while the window holds at most
+    ``max_error_valid`` errors and at least ``min_ok_valid`` OKs, INVALID
+    otherwise.
+
+    No new data is counted apart (:meth:`no_new_data`), not in the window: a
+    frame that did not come is a matter of time, which the feedback timeout
+    supervises (pending after 5 ms, confirmed after 20 ms), not of frame
+    integrity.  AUTOSAR's E2E_SM puts NONEWDATA into the window, where it
+    crowds out the OKs; with a window of 10 at 1 ms a 6 ms scheduling gap of
+    the sending host would then be as INVALID as a broken CRC.  A stall
+    followed by a catch-up burst with consecutive counters is all OK here; a
+    counter jump beyond the sequence check's tolerance is one error; a
+    frozen counter (REPEATED) and a wrong CRC are errors frame by frame, so
+    they still turn INVALID within three frames.
     """
 
     def __init__(
@@ -221,9 +258,18 @@ class E2EStateMachine:
         self._hist: list[bool] = []
         self._oks = 0  # True entries in _hist, kept as it changes
         self.state = E2EState.NODATA
+        self.no_new_data_checks = 0  # checks with no frame, counted apart from the window
+        self.no_new_data_run = 0  # of them in a row, up to now
+
+    def no_new_data(self) -> E2EState:
+        """A check with no frame received (NONEWDATA): counted, the window and the state unchanged."""
+        self.no_new_data_checks += 1
+        self.no_new_data_run += 1
+        return self.state
 
     def check(self, ok: bool) -> E2EState:
-        """Account one check and return the new state."""
+        """Account one received frame and return the new state."""
+        self.no_new_data_run = 0
         if self.state is E2EState.NODATA and not ok:
             return self.state
         hist = self._hist

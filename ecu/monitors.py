@@ -17,7 +17,12 @@ reactions is the safety concept:
   What the ECU cannot fix is a loss of vacuum itself (leak, pump): the
   spring then **closes** the valve whatever the EPC does, the overboost
   case, and only the engine can answer it: boost-limit request;
-* every safe state raises Status_BoostLimitRequest.
+* every safe state raises Status_BoostLimitRequest;
+* a failure that is pending but not confirmed (a monitor debouncing in time:
+  the feedback timeout, the ECU's watchdog) gets at most BOOST_LIMIT: it is
+  recoverable, control goes on and the request drops when the DTC heals.
+  A scheduling gap of the host up to 15 ms leaves at most such a pending
+  DTC; what lasts is confirmed and gets the reaction of the table.
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ REACTIONS: dict[str, dict[DtcId, Reaction]] = {
         DtcId.ENDSTOP_LEARN_FAILED: Reaction.BOOST_LIMIT,
         DtcId.ENGINE_SPEED_LOST: Reaction.NONE,  # the pulsation filter falls back
         DtcId.VACUUM_LOW: Reaction.NONE,
+        DtcId.ECU_WATCHDOG: Reaction.BOOST_LIMIT,  # the loop resumed: control goes on, boost limited a while
     },
     "vacuum": {
         DtcId.SENSOR_RANGE_LOW: Reaction.DRIVE_OPEN,
@@ -62,6 +68,7 @@ REACTIONS: dict[str, dict[DtcId, Reaction]] = {
         DtcId.ENDSTOP_LEARN_FAILED: Reaction.BOOST_LIMIT,
         DtcId.ENGINE_SPEED_LOST: Reaction.NONE,
         DtcId.VACUUM_LOW: Reaction.BOOST_LIMIT,
+        DtcId.ECU_WATCHDOG: Reaction.BOOST_LIMIT,
     },
 }
 
@@ -83,6 +90,8 @@ class Inputs:
     overtemp: bool
     learn_failed: bool
     engine_rpm: float = 0.0  # for the freeze frame
+    feedback_overdue: bool = False  # no WG_Feedback for DiagnosticLimits.feedback_pending_s
+    loop_gap_s: float = 0.0  # time since the ECU's previous sample (its own loop's watchdog)
 
 
 class Monitors:
@@ -104,6 +113,7 @@ class Monitors:
             DtcId.ACTUATOR_FAULT: Dtc(DtcId.ACTUATOR_FAULT, 10, heal),
             DtcId.ACTUATOR_OVERTEMP: Dtc(DtcId.ACTUATOR_OVERTEMP, 10, heal),
             DtcId.VACUUM_LOW: Dtc(DtcId.VACUUM_LOW, plaus, heal),
+            DtcId.ECU_WATCHDOG: Dtc(DtcId.ECU_WATCHDOG, 1, heal),  # one late step is the event
         }
         self.reaction = Reaction.NONE
         self._table = REACTIONS[self.actuator]
@@ -138,6 +148,8 @@ class Monitors:
         overtemp: bool,
         learn_failed: bool,
         engine_rpm: float = 0.0,
+        feedback_overdue: bool = False,
+        loop_gap_s: float = 0.0,
     ) -> Reaction:
         """:meth:`sample` with the :class:`Inputs` fields as arguments, for the 1 kHz ECU sample.
 
@@ -156,6 +168,7 @@ class Monitors:
                     and (
                         (feedback_fresh and (v < lim.sensor_low_v or v > lim.sensor_high_v))
                         or not feedback_fresh
+                        or feedback_overdue
                         or motor_fault
                         or overtemp
                     )
@@ -163,6 +176,7 @@ class Monitors:
                 or e2e_state is E2EState.INVALID
                 or (engine_expected and not engine_fresh)
                 or learn_failed
+                or loop_gap_s > lim.watchdog_pending_s
                 or (
                     controlling
                     and v is not None
@@ -187,6 +201,8 @@ class Monitors:
                 overtemp,
                 learn_failed,
                 engine_rpm,
+                feedback_overdue,
+                loop_gap_s,
             ),
         )
 
@@ -196,20 +212,32 @@ class Monitors:
         v = x.voltage_v
         seen = v is not None
         in_range_known = seen and x.feedback_fresh
+        gap = x.loop_gap_s
+        # (DTC, test result, confirmed): the feedback timeout and the watchdog debounce in time, the others
+        # confirm what their counter qualified
         results = (
-            (DtcId.SENSOR_RANGE_LOW, (v < lim.sensor_low_v) if in_range_known and v is not None else None),
-            (DtcId.SENSOR_RANGE_HIGH, (v > lim.sensor_high_v) if in_range_known and v is not None else None),
-            (DtcId.FEEDBACK_TIMEOUT, (not x.feedback_fresh) if seen else None),
-            (DtcId.FEEDBACK_E2E, None if x.e2e_state is E2EState.NODATA else x.e2e_state is E2EState.INVALID),
-            (DtcId.ENGINE_SPEED_LOST, (not x.engine_fresh) if x.engine_expected else None),
-            (DtcId.ACTUATOR_FAULT, x.motor_fault if seen else None),
-            (DtcId.ACTUATOR_OVERTEMP, x.overtemp if seen else None),
-            (DtcId.ENDSTOP_LEARN_FAILED, x.learn_failed),
+            (DtcId.SENSOR_RANGE_LOW, (v < lim.sensor_low_v) if in_range_known and v is not None else None, True),
+            (DtcId.SENSOR_RANGE_HIGH, (v > lim.sensor_high_v) if in_range_known and v is not None else None, True),
+            (
+                DtcId.FEEDBACK_TIMEOUT,
+                (x.feedback_overdue or not x.feedback_fresh) if seen else None,
+                not x.feedback_fresh,
+            ),
+            (
+                DtcId.FEEDBACK_E2E,
+                None if x.e2e_state is E2EState.NODATA else x.e2e_state is E2EState.INVALID,
+                True,
+            ),
+            (DtcId.ENGINE_SPEED_LOST, (not x.engine_fresh) if x.engine_expected else None, True),
+            (DtcId.ACTUATOR_FAULT, x.motor_fault if seen else None, True),
+            (DtcId.ACTUATOR_OVERTEMP, x.overtemp if seen else None, True),
+            (DtcId.ENDSTOP_LEARN_FAILED, x.learn_failed, True),
+            (DtcId.ECU_WATCHDOG, gap > lim.watchdog_pending_s, gap > lim.watchdog_s),
         )
         changed = False
-        for dtc_id, failed in results:
+        for dtc_id, failed, confirm in results:
             dtc = d[dtc_id]
-            if dtc.report(t, failed):
+            if dtc.report(t, failed, confirm):
                 changed = True
                 self.changed.append(dtc)
                 if dtc.snapshot is None and dtc.status & CONFIRMED:
@@ -231,9 +259,19 @@ class Monitors:
                 if dtc.snapshot is None and dtc.status & CONFIRMED:
                     dtc.snapshot = _snapshot(t, x)
         if changed:  # the reaction can only change with a status byte
-            table = self._table
-            self.reaction = max((table[i] for i, dtc in d.items() if dtc.failed), default=Reaction.NONE)
+            self.reaction = self._reaction()
         return self.reaction
+
+    def _reaction(self) -> Reaction:
+        """The reaction to what is failed now: the table's for a confirmed failure, at most BOOST_LIMIT else."""
+        table = self._table
+        reaction = Reaction.NONE
+        for i, dtc in self.dtcs.items():
+            if dtc.failed:
+                r = table[i] if dtc.failed_confirmed else min(table[i], Reaction.BOOST_LIMIT)
+                if r > reaction:
+                    reaction = r
+        return reaction
 
     def _sensor_suspect(self) -> bool:
         d = self.dtcs
@@ -256,7 +294,7 @@ class Monitors:
                 dtc.new_cycle()
                 self.dtcs[dtc_id] = dtc
                 self.changed.append(dtc)
-        self.reaction = max((self._table[i] for i, dtc in self.dtcs.items() if dtc.failed), default=Reaction.NONE)
+        self.reaction = self._reaction()
         self._quiet = False
 
     def clear(self) -> None:

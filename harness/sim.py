@@ -204,6 +204,19 @@ class SimBench:
                 raise NodeFailedError(f"{driver.name} failed: {driver.error!r}") from driver.error
         self._trace = None
 
+    def stall(self, node: str, seconds: float) -> None:
+        """Stall ``node`` (``"emulator"``, ``"ecu"``, ``"vehicle"``) for ``seconds`` from now, as a host does.
+
+        The node neither reads nor sends meanwhile; what is sent to it
+        queues on its bus and is read at its first tick after the stall,
+        which skips the deadlines in between (:meth:`harness.runtime.drive.Node.stall`).
+        """
+        if node not in self.nodes:
+            raise ConfigError(f"no node {node!r}; the bench has {', '.join(self.nodes) or 'none yet'}")
+        if not seconds >= 0:
+            raise ConfigError("a stall needs a duration >= 0")
+        self.nodes[node].stall(seconds)
+
     def demand(self, position_pct: float) -> None:
         """Closed-loop position demand (sent in the next WG_Demand)."""
         self.vehicle.set_demand(position_pct)

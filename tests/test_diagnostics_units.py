@@ -193,6 +193,8 @@ def _random_inputs(rng: random.Random) -> Inputs:
         motor_fault=rare(),
         overtemp=rare(),
         learn_failed=rare(),
+        feedback_overdue=rare(),
+        loop_gap_s=rng.choice([0.001] * 40 + [0.0, 0.0049, 0.006, 0.03, 0.06]),
     )
 
 
@@ -301,3 +303,69 @@ def test_drop_delay_and_engine_speed_loss() -> None:
     assert not inj.suppress("ENG_Status")
     inj.request(0.0, FaultAction.INJECT, FaultId.ENGINE_SPEED_LOST, FaultMode.VALUE, 0.0, 0.0)
     assert inj.suppress("ENG_Status") and not inj.suppress("WG_Feedback")
+
+
+def test_a_failure_reported_unconfirmed_is_pending_until_confirmed() -> None:
+    """A monitor debouncing in time: testFailed and pending first, confirmed (and the warning bit) only later."""
+    dtc = Dtc(DtcId.FEEDBACK_TIMEOUT, fail_after=1, heal_after=3)
+    dtc.report(0.0, True, confirm=False)
+    assert dtc.failed and dtc.status & PENDING and not dtc.confirmed and not dtc.failed_confirmed
+    assert not dtc.status & WARNING_INDICATOR and dtc.confirmed_t is None and dtc.occurrences == 1
+    for k in range(3):
+        dtc.report(0.001 * (k + 1), False)
+    assert not dtc.failed and dtc.status & PENDING and not dtc.confirmed  # healed: it never confirmed
+    dtc.report(0.01, True, confirm=False)
+    dtc.report(0.02, True, confirm=True)
+    assert dtc.failed_confirmed and dtc.confirmed and dtc.confirmed_t == pytest.approx(0.02)
+    assert dtc.occurrences == 2  # one per qualified failure, not per confirmation
+    for k in range(3):
+        dtc.report(0.03 + 0.001 * k, False)
+    dtc.report(0.04, True, confirm=False)  # confirmed once before; this failure is pending again
+    assert dtc.failed and dtc.confirmed and not dtc.failed_confirmed
+
+
+def test_no_new_data_stays_out_of_the_e2e_window() -> None:
+    """A stall (no frames), then a catch-up burst with consecutive counters: VALID throughout."""
+    sm = E2EStateMachine()
+    for _ in range(20):
+        sm.check(True)
+    for _ in range(15):
+        assert sm.no_new_data() is E2EState.VALID
+    assert sm.no_new_data_run == 15 and sm.no_new_data_checks == 15
+    for _ in range(15):
+        assert sm.check(True) is E2EState.VALID
+    assert sm.no_new_data_run == 0
+    for _ in range(3):  # whereas three broken frames in ten are INVALID at once
+        state = sm.check(False)
+    assert state is E2EState.INVALID
+
+
+def test_feedback_overdue_is_pending_with_a_recoverable_reaction_then_confirmed() -> None:
+    mon = Monitors("electric")
+    for k in range(100):
+        mon.sample(k * 1e-3, _inputs())
+    got = mon.sample(0.1, _inputs(feedback_overdue=True))  # no feedback for 5 ms: pending, boost limited
+    d = mon.dtcs[DtcId.FEEDBACK_TIMEOUT]
+    assert d.failed and not d.confirmed and got is Reaction.BOOST_LIMIT
+    for k in range(60):  # feedback back: heals, never confirmed
+        got = mon.sample(0.101 + k * 1e-3, _inputs())
+    assert not d.failed and not d.confirmed and got is Reaction.NONE
+    mon.sample(0.2, _inputs(feedback_overdue=True))
+    got = mon.sample(0.215, _inputs(feedback_overdue=True, feedback_fresh=False))  # the timeout: confirmed
+    assert d.failed_confirmed and got is Reaction.DRIVE_OPEN
+
+
+@pytest.mark.parametrize(
+    ("gap_s", "status"),
+    [(0.001, None), (0.005, None), (0.0051, "pending"), (0.05, "pending"), (0.0501, "confirmed"), (0.2, "confirmed")],
+)
+def test_the_watchdog_tells_a_late_step_from_a_stall(gap_s: float, status: str | None) -> None:
+    """Up to 5 ms between samples is nothing; up to 50 ms a pending ECU_WATCHDOG; beyond, confirmed; never more
+    than a boost-limit request."""
+    mon = Monitors("electric")
+    for k in range(100):
+        mon.sample(k * 1e-3, _inputs(loop_gap_s=1e-3))
+    got = mon.sample(0.1 + gap_s, _inputs(loop_gap_s=gap_s))
+    d = mon.dtcs[DtcId.ECU_WATCHDOG]
+    assert {None: not d.failed, "pending": d.failed and not d.confirmed, "confirmed": d.failed_confirmed}[status]
+    assert got is (Reaction.NONE if status is None else Reaction.BOOST_LIMIT)

@@ -177,3 +177,18 @@ async def test_a_fractional_fault_parameter_reaches_the_emulator_exactly() -> No
         t_y, y = bench.trace.signal("Truth_Position")
         truth_v = np.array([g(float(p), bench.unit.sensor) for p in np.interp(t_v, t_y, y)])
         assert float(np.mean(volts - truth_v)) == pytest.approx(0.37, abs=0.005)
+
+
+def test_the_host_stall_rows_and_the_lost_feedback_fail_a_timeout_too_short() -> None:
+    """A 10 ms feedback timeout: the 15 ms emulator stall is then confirmed and driven open, and a lost
+    feedback is confirmed before the 19 ms the matrix allows; an ECU whose watchdog waits 0.5 s misses
+    the 200 ms stall."""
+    by_name = {c.name: c for c in CASES}
+    short = EcuConfig(feedback_timeout_s=0.01)
+    r = run_case(by_name["emulator stalled 15 ms"], seed=1, ecu_config=short)
+    assert [k for k, ok in r.checks.items() if not ok] == ["no confirmed DTC", "no safe state"]
+    r = run_case(by_name["feedback lost"], seed=1, ecu_config=short)
+    assert [k for k, ok in r.checks.items() if not ok] == ["not before debounce"]
+    lax = EcuConfig(limits=replace(DiagnosticLimits(), watchdog_s=0.5))
+    r = run_case(by_name["ECU stalled 200 ms"], seed=1, ecu_config=lax)
+    assert not r.checks["detected"]

@@ -8,10 +8,14 @@ regenerated with ``python tests/test_log_hashes.py`` and the reason goes in
 the commit.  Both the pure-Python and the compiled path are checked, each in
 a process of its own.
 
-``tests/data/log_hashes_30d0d44_without_rxstats.json`` holds the same logs as
-the code before the redesign (30d0d44) wrote them, less their ECU_RxStats
-frames, whose layout changed on purpose later (counters that wrap instead of
-saturating): every other frame of every log must still be what it was.
+``tests/data/log_hashes_30d0d44_without_rxstats_dtc.json`` holds the same
+logs as the code before the redesign (30d0d44) wrote them, less two messages
+that changed on purpose later: ECU_RxStats (counters that wrap instead of
+saturating) and ECU_Dtc (the ECU's watchdog DTC joined its round robin).
+Every other frame of those logs must still be what it was.  One log is not
+in that file: the fault case "feedback lost" (fault08), whose safe state
+comes at the 20 ms feedback timeout now and no longer at the third missing
+frame (missing frames stay out of the E2E window; see ``ecu.diagnostics``).
 """
 
 from __future__ import annotations
@@ -27,15 +31,16 @@ from pathlib import Path
 import pytest
 
 DATA = Path(__file__).resolve().parent / "data" / "log_hashes.json"
-# the same logs as the code before the redesign (30d0d44) wrote them, without their ECU_RxStats frames (0x330),
-# whose layout changed on purpose afterwards (counters that wrap): every other frame must still be the same
-BEFORE_REDESIGN = DATA.with_name("log_hashes_30d0d44_without_rxstats.json")
-RXSTATS = b" 330#"
+# the same logs as the code before the redesign (30d0d44) wrote them, without their ECU_RxStats (0x330) and
+# ECU_Dtc (0x320) frames, which changed on purpose afterwards: every other frame must still be the same
+BEFORE_REDESIGN = DATA.with_name("log_hashes_30d0d44_without_rxstats_dtc.json")
+CHANGED_SINCE = (b" 330#", b" 320#")
 
 
 def without_rxstats(log: bytes) -> str:
-    """SHA-256 of a candump log without its ECU_RxStats lines."""
-    return hashlib.sha256(b"".join(line for line in log.splitlines(keepends=True) if RXSTATS not in line)).hexdigest()
+    """SHA-256 of a candump log without its ECU_RxStats and ECU_Dtc lines."""
+    kept = (line for line in log.splitlines(keepends=True) if not any(c in line for c in CHANGED_SINCE))
+    return hashlib.sha256(b"".join(kept)).hexdigest()
 
 
 SCENARIOS = ("fig14", "fig15", "fig16", "fig17-da", "fig11")
@@ -89,9 +94,9 @@ def test_logs_are_byte_identical_to_the_recorded_ones(pure: bool, tmp_path: Path
     changed = sorted(name for name in expected if got[name] != expected[name])
     assert changed == [], f"{mode}: logs differ from tests/data/log_hashes.json: {changed}"
     before = json.loads(BEFORE_REDESIGN.read_text())
-    assert sorted(got_filtered) == sorted(before)
+    assert set(before) <= set(got_filtered) and len(before) >= 26  # every log of then but fault08
     changed = sorted(name for name in before if got_filtered[name] != before[name])
-    assert changed == [], f"{mode}: frames other than ECU_RxStats differ from the code before the redesign: {changed}"
+    assert changed == [], f"{mode}: frames but ECU_RxStats/ECU_Dtc differ from the code before the redesign: {changed}"
 
 
 def _main(argv: list[str]) -> None:

@@ -21,6 +21,7 @@ from types import ModuleType
 import pytest
 
 from harness import native
+from harness.experiments.faultcases import CASES
 
 SCENARIOS = ("fig14", "fig16", "fig11", "fig13", "pulsation-ramp", "fig17-da", "fig18-l0.8")
 
@@ -94,7 +95,7 @@ def test_compiled_and_pure_record_identical_logs(tmp_path: Path) -> None:
     assert pure == []  # ... and none did under WGBENCH_PURE
     names = sorted(p.name for p in (tmp_path / "pure").iterdir())
     assert names == sorted(p.name for p in (tmp_path / "compiled").iterdir())
-    assert len(names) == len(SCENARIOS) + 17 + 1  # every scenario and every fault case left a log, + the wire
+    assert len(names) == len(SCENARIOS) + len(CASES) + 1  # every scenario and every fault case left a log, + the wire
     for name in names:
         a = (tmp_path / "pure" / name).read_bytes()
         b = (tmp_path / "compiled" / name).read_bytes()

@@ -24,7 +24,17 @@ Lower bounds as well (:attr:`FaultCase.min_s`): a monitor confirms on its
 n-th sample, so a DTC before n - 1 periods is a debounce cut short (sensor
 range: 10 samples, at least 9 ms; plausibility 300 samples; a lost engine
 speed its timeout less one ENG_Status period; a broken WG_Feedback at the
-earliest when the next one is due, 2 ms).
+earliest when the next one is due, 2 ms; a lost one not before its
+timeout less a period, 19 ms).
+
+Host stalls (family ``host``): what a busy host does to the bench, which
+must not be taken for a fault.  The emulator or the ECU not scheduled for
+15 ms (:meth:`harness.sim.SimBench.stall`), and WG_Feedback held back for
+15 ms and then sent in one burst with consecutive counters (the feedback
+delay with a duration), must leave no confirmed DTC and no safe state (a
+pending DTC is allowed).  An ECU stalled for 200 ms is its own DTC
+(ECU_WATCHDOG, confirmed at the first step after the stall) without a safe
+state.
 """
 
 from __future__ import annotations
@@ -36,218 +46,23 @@ from pathlib import Path
 import numpy as np
 
 from ecu.app import EcuConfig
-from ecu.diagnostics import DiagnosticLimits, DtcId
 from ecu.monitors import Reaction
-from emulator.faults import FaultId, FaultMode
 from harness.analysis.trace import Trace
+from harness.experiments.faultcases import (
+    CASES,
+    ECU_STALL_S,
+    ELECTRIC_TRAVEL_S,
+    HOST_STALL_S,
+    LIMITS,
+    PERIOD_S,
+    SAFE_STATE_MODE,
+    SPRING_RETURN_S,
+    T_INJECT_S,
+    FaultCase,
+)
 from harness.sim import SimBench, run_in_sim_time
 
-T_INJECT_S = 0.5
-RUN_AFTER_S = 2.0
-PERIOD_S = 0.001
-LIMITS = DiagnosticLimits()
-ELECTRIC_TRAVEL_S = 0.5  # full stroke at the safe duty, dead time included (measured: ~0.3 s)
-SPRING_RETURN_S = 1.5  # de-energised: the return spring and the exhaust open it
-TEN_PERIODS_S = 10 * PERIOD_S
-ELECTRICAL_S = LIMITS.sensor_debounce * PERIOD_S + TEN_PERIODS_S
-FEEDBACK_S = LIMITS.feedback_timeout_s + 3 * PERIOD_S  # WG_Feedback: 1 ms frames
-ENGINE_S = LIMITS.engine_timeout_s + 3 * 0.010  # ENG_Status: 10 ms frames
-ACTUATOR_FLAG_S = 10 * PERIOD_S + TEN_PERIODS_S  # driver flags are debounced 10 samples
-PLAUSIBILITY_S = LIMITS.plausibility_samples * PERIOD_S + TEN_PERIODS_S
-VACUUM_PLAUSIBILITY_S = LIMITS.plausibility_samples_vacuum * PERIOD_S + TEN_PERIODS_S
-# lower bounds: a monitor confirms on its n-th sample, not before; the first may fall up to a period
-# after the injection, so n - 1 periods (a debounce of 10 samples: at least 9 ms)
-ELECTRICAL_MIN_S = (LIMITS.sensor_debounce - 1) * PERIOD_S
-FEEDBACK_MIN_S = 2 * PERIOD_S  # a missing or broken WG_Feedback is seen at the earliest when the next is due
-ENGINE_MIN_S = LIMITS.engine_timeout_s - 0.010  # the timeout, less one ENG_Status period
-ACTUATOR_FLAG_MIN_S = 9 * PERIOD_S  # driver flags are debounced 10 samples
-PLAUSIBILITY_MIN_S = (LIMITS.plausibility_samples - 1) * PERIOD_S
-VACUUM_PLAUSIBILITY_MIN_S = (LIMITS.plausibility_samples_vacuum - 1) * PERIOD_S - 0.010  # start: one status period
-
-
-@dataclass(frozen=True)
-class FaultCase:
-    """One row of the matrix."""
-
-    name: str
-    fault: FaultId
-    family: str  # electrical | mechanical | comms
-    expected: DtcId | None
-    reaction: Reaction
-    mode: FaultMode = FaultMode.VALUE
-    param: float = 0.0
-    bound_s: float = ELECTRICAL_S
-    step_to_pct: float | None = None  # demand after the injection, so that a stuck valve shows
-    can_open: bool = True  # whether the valve can physically still open
-    actuator: str = "electric"
-    # the bound counts from: the injection; the voltage leaving 0.2..4.8 V (a drift); the ECU's tracking
-    # error first exceeding its plausibility limit (a fault that develops, like a leaking vacuum tank)
-    bound_from: str = "inject"
-    run_s: float = RUN_AFTER_S  # how long the bench runs after the injection
-    min_s: float = ELECTRICAL_MIN_S  # and not before this: a debounce that is cut short fails too
-
-
-CASES: tuple[FaultCase, ...] = (
-    FaultCase("sensor open circuit", FaultId.SENSOR_OPEN, "electrical", DtcId.SENSOR_RANGE_LOW, Reaction.DRIVE_OPEN),
-    FaultCase(
-        "sensor short to ground", FaultId.SENSOR_SHORT_GND, "electrical", DtcId.SENSOR_RANGE_LOW, Reaction.DRIVE_OPEN
-    ),
-    FaultCase(
-        "sensor short to supply",
-        FaultId.SENSOR_SHORT_SUPPLY,
-        "electrical",
-        DtcId.SENSOR_RANGE_HIGH,
-        Reaction.DRIVE_OPEN,
-    ),
-    FaultCase(
-        "sensor drift 8 V/s",
-        FaultId.SENSOR_DRIFT,
-        "electrical",
-        DtcId.SENSOR_RANGE_HIGH,
-        Reaction.DRIVE_OPEN,
-        param=8.0,
-        bound_from="out_of_range",
-    ),
-    FaultCase(
-        "sensor stuck in range",
-        FaultId.SENSOR_STUCK,
-        "mechanical",
-        DtcId.POSITION_PLAUSIBILITY,
-        Reaction.DEENERGISE,
-        mode=FaultMode.FREEZE,
-        step_to_pct=25.0,
-        bound_s=PLAUSIBILITY_S,
-        min_s=PLAUSIBILITY_MIN_S,
-    ),
-    FaultCase(
-        "valve jammed",
-        FaultId.VALVE_JAMMED,
-        "mechanical",
-        DtcId.POSITION_PLAUSIBILITY,
-        Reaction.DEENERGISE,
-        step_to_pct=25.0,
-        can_open=False,
-        bound_s=PLAUSIBILITY_S,
-        min_s=PLAUSIBILITY_MIN_S,
-    ),
-    FaultCase(
-        "motor open circuit",
-        FaultId.MOTOR_OPEN,
-        "mechanical",
-        DtcId.ACTUATOR_FAULT,
-        Reaction.DEENERGISE,
-        bound_s=ACTUATOR_FLAG_S,
-        min_s=ACTUATOR_FLAG_MIN_S,
-    ),
-    FaultCase(
-        "over-temperature",
-        FaultId.OVER_TEMPERATURE,
-        "mechanical",
-        DtcId.ACTUATOR_OVERTEMP,
-        Reaction.DEENERGISE,
-        bound_s=ACTUATOR_FLAG_S,
-        min_s=ACTUATOR_FLAG_MIN_S,
-    ),
-    FaultCase(
-        "feedback lost",
-        FaultId.FEEDBACK_DROP,
-        "comms",
-        DtcId.FEEDBACK_TIMEOUT,
-        Reaction.DRIVE_OPEN,
-        param=1.0,
-        bound_s=FEEDBACK_S,
-        min_s=FEEDBACK_MIN_S,
-    ),
-    FaultCase(
-        "feedback replayed",
-        FaultId.FEEDBACK_REPEAT,
-        "comms",
-        DtcId.FEEDBACK_E2E,
-        Reaction.DRIVE_OPEN,
-        bound_s=FEEDBACK_S,
-        min_s=FEEDBACK_MIN_S,
-    ),
-    FaultCase(
-        "counter frozen",
-        FaultId.COUNTER_FROZEN,
-        "comms",
-        DtcId.FEEDBACK_E2E,
-        Reaction.DRIVE_OPEN,
-        mode=FaultMode.FREEZE,
-        bound_s=FEEDBACK_S,
-        min_s=FEEDBACK_MIN_S,
-    ),
-    FaultCase(
-        "CRC corrupted",
-        FaultId.CRC_CORRUPT,
-        "comms",
-        DtcId.FEEDBACK_E2E,
-        Reaction.DRIVE_OPEN,
-        mode=FaultMode.RANDOM,
-        bound_s=FEEDBACK_S,
-        min_s=FEEDBACK_MIN_S,
-    ),
-    FaultCase(
-        "wrong length",
-        FaultId.WRONG_LENGTH,
-        "comms",
-        DtcId.FEEDBACK_E2E,
-        Reaction.DRIVE_OPEN,
-        param=4.0,
-        bound_s=FEEDBACK_S,
-        min_s=FEEDBACK_MIN_S,
-    ),
-    FaultCase(
-        "engine speed lost",
-        FaultId.ENGINE_SPEED_LOST,
-        "comms",
-        DtcId.ENGINE_SPEED_LOST,
-        Reaction.NONE,
-        bound_s=ENGINE_S,
-        min_s=ENGINE_MIN_S,
-    ),
-    # vacuum wastegate: the valve closes by its spring when vacuum is missing, so a lost vacuum can only be
-    # answered by the engine (boost-limit request); an EPC stuck venting holds the valve closed likewise
-    FaultCase(
-        "vacuum leak",
-        FaultId.VACUUM_LEAK,
-        "mechanical",
-        DtcId.VACUUM_LOW,
-        Reaction.BOOST_LIMIT,
-        param=300.0,
-        step_to_pct=20.0,
-        can_open=False,
-        actuator="vacuum",
-        bound_s=VACUUM_PLAUSIBILITY_S,
-        min_s=VACUUM_PLAUSIBILITY_MIN_S,
-        bound_from="tracking",
-        run_s=5.0,
-    ),
-    # without a pressure sensor an EPC stuck venting looks exactly like a lost vacuum
-    FaultCase(
-        "EPC stuck venting",
-        FaultId.EPC_STUCK,
-        "mechanical",
-        DtcId.VACUUM_LOW,
-        Reaction.BOOST_LIMIT,
-        param=100.0,
-        step_to_pct=20.0,
-        can_open=False,
-        actuator="vacuum",
-        bound_s=VACUUM_PLAUSIBILITY_S,
-        min_s=VACUUM_PLAUSIBILITY_MIN_S,
-        bound_from="tracking",
-        run_s=5.0,
-    ),
-    FaultCase(
-        "vacuum sensor open circuit",
-        FaultId.SENSOR_OPEN,
-        "electrical",
-        DtcId.SENSOR_RANGE_LOW,
-        Reaction.DRIVE_OPEN,
-        actuator="vacuum",
-    ),
-)
+__all__ = ["CASES", "FaultCase", "FaultResult", "judge", "print_matrix", "run_case", "run_case_async"]
 
 
 @dataclass
@@ -276,6 +91,8 @@ def judge(case: FaultCase, trace: Trace, safe_duty_pct: float) -> FaultResult:
     """Read detection, safe state and valve position off a finished run."""
     t_inj, _ = trace.signal("Fault_Id")
     injected = float(t_inj[0]) if t_inj.size else math.inf
+    if case.stall is not None:
+        injected = T_INJECT_S  # no frame says so: the stall begins when the case's run does
     detected = math.inf
     t_dtc, dtcs = trace.message("ECU_Dtc")
     if case.expected is not None:
@@ -313,6 +130,16 @@ def judge(case: FaultCase, trace: Trace, safe_duty_pct: float) -> FaultResult:
         )
         start = _first(t_s, failing, injected) - 0.010
     checks: dict[str, bool] = {"detected": case.expected is None or math.isfinite(detected)}
+    if case.family == "host":
+        # a host stall: nothing confirmed but the expected DTC (if any), and never the safe state
+        others = dtcs["Dtc_Confirmed"] == 1
+        if case.expected is not None:
+            others &= dtcs["Dtc_Index"] != int(case.expected)
+        checks["no other confirmed DTC" if case.expected is not None else "no confirmed DTC"] = not math.isfinite(
+            _first(t_dtc, others, injected)
+        )
+        t_m, modes = trace.signal("Status_Mode")
+        checks["no safe state"] = not bool(((modes == SAFE_STATE_MODE) & (t_m >= injected)).any())
     latency = math.nan
     if case.expected is not None:
         # comms faults are judged on the safe state (when there is one), the others on the confirmed DTC;
@@ -341,7 +168,10 @@ async def run_case_async(
     ) as bench:
         bench.demand(60.0)
         await bench.run_for(T_INJECT_S)
-        bench.vehicle.inject(int(case.fault), mode=int(case.mode), param=case.param)
+        if case.stall is not None:
+            bench.stall(case.stall, case.param)
+        else:
+            bench.vehicle.inject(int(case.fault), mode=int(case.mode), param=case.param, duration_s=case.duration_s)
         if case.step_to_pct is not None:
             bench.demand(case.step_to_pct)
         await bench.run_for(case.run_s)
@@ -370,12 +200,13 @@ def print_matrix(results: list[FaultResult]) -> None:
     for r in results:
         c = r.case
         dtc = c.expected.name if c.expected is not None else "-"
+        bound = f"{c.min_s * 1e3:.0f}..{c.bound_s * 1e3:.0f}" if c.expected is not None else "-"
         failed = [k for k, ok in r.checks.items() if not ok]
         verdict = "PASS" if r.passed else "FAIL (" + ", ".join(failed) + ")"
         print(
             f"{c.name:<26} {c.family:<10} {r.injected_s:8.3f} {_ms(r.detected_s, r.injected_s):>9} {dtc:<22} "
             f"{_ms(r.safe_s, r.injected_s):>8} {_ms(r.open_s, r.injected_s):>8} "
-            f"{f'{c.min_s * 1e3:.0f}..{c.bound_s * 1e3:.0f}':>13}  {verdict}"
+            f"{bound:>13}  {verdict}"
         )
     print(
         "bound: electrical and mechanical faults to the confirmed DTC (debounce + 10 control periods; a drift"
@@ -386,4 +217,8 @@ def print_matrix(results: list[FaultResult]) -> None:
     print(
         f"valve >= 95 % open within {ELECTRIC_TRAVEL_S * 1e3:.0f} ms of a driven safe state, "
         f"{SPRING_RETURN_S * 1e3:.0f} ms of a de-energised one (return spring), unless it is jammed"
+    )
+    print(
+        f"host stalls up to {HOST_STALL_S * 1e3:.0f} ms: no confirmed DTC, no safe state (a pending DTC is allowed);"
+        f" an ECU stalled {ECU_STALL_S * 1e3:.0f} ms confirms ECU_WATCHDOG at its first step after the stall"
     )

@@ -46,6 +46,23 @@ class Node:
         self.k = 0  # tick index
         self._task: asyncio.Task[None] | None = None
         self.error: BaseException | None = None
+        # a simulated host stall (:meth:`stall`): no tick before stalled_until; 0.0: none
+        self.stalled_until = 0.0
+        self._stalled_from = 0.0
+
+    def stall(self, seconds: float) -> None:
+        """Simulate the host not running this node for ``seconds`` from now (a process stall).
+
+        Its ticks until then do not happen: nothing is read or sent, what
+        arrives queues on its bus as in a stalled process's socket, and the
+        first tick after it runs with the deadlines in between skipped
+        (counted) and its lateness recorded, as a real-time node resumes.
+        Honoured by the drivers that tick from :func:`_tick_all` (the
+        simulated-time :class:`Lockstep` and :meth:`run`).
+        """
+        now = self.clock.now()
+        self._stalled_from = now
+        self.stalled_until = now + seconds
 
     def tick(self, now: float) -> None:
         """One period: poll the port, run the step, send what it returned.  Does not block."""
@@ -183,8 +200,16 @@ def _tick_all(nodes: list[Node], t0: float, k: int, period_s: float, now: float)
     missed = int(lateness / period_s) if lateness >= period_s else 0
     k += missed
     for node in nodes:
-        node.loop_stats.record(lateness)
-        node.loop_stats.skipped += missed
+        stats = node.loop_stats
+        if node.stalled_until:  # a simulated stall: no tick until it ends, then a late one
+            if now < node.stalled_until:
+                continue
+            node.stalled_until = 0.0
+            stats.record(now - node._stalled_from)
+            stats.skipped += max(0, k - node.k - 1)
+        else:
+            stats.record(lateness)
+            stats.skipped += missed
         node.k = k
         node.tick(now)
     return k
