@@ -99,6 +99,18 @@ class Transmitter:
         return frames
 
 
+def due(k_prev: int, k: int, every: int) -> bool:
+    """Whether a message sent every ``every`` periods is due at deadline ``k``, the previous step at ``k_prev``.
+
+    True when ``k`` reached a multiple of ``every`` that ``k_prev`` had not:
+    on time that is ``k % every == 0``; after a late tick that skipped
+    deadlines (a stalled host) the message goes out with that tick, instead
+    of being lost with the skipped deadline that was its turn.  ``k_prev``
+    is -1 before the first step.
+    """
+    return k // every != k_prev // every
+
+
 def loop_stats_values(prefix: str, loop: LoopView) -> dict[str, float]:
     """The signals of a loop-statistics message (ECU_LoopStats, ACT_LoopStats): recent p50/p99, max, late ticks."""
     p50, p99 = loop.recent_percentiles()

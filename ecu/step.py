@@ -3,7 +3,9 @@
 Per 1 ms step: take feedback, demand and engine frames, run one controller
 sample, send WG_Command; every 10 ms ECU_Status and one ECU_Dtc (round
 robin), and at once the ECU_Dtc of every DTC whose status byte changed;
-every 100 ms ECU_Learn, one ECU_RxStats row and ECU_LoopStats.
+every 100 ms ECU_Learn, one ECU_RxStats row and ECU_LoopStats.  A step that
+comes late past such a turn (its driver skipped deadlines) sends what was
+due (:func:`dbc.step.due`).
 
 Diagnostics: ISO-TP frames on UDS_PhysReq / UDS_FuncReq go to the ECU's
 ISO-TP endpoint (:mod:`ecu.isotp`), a complete request to the UDS server
@@ -27,7 +29,7 @@ from typing import ClassVar
 from dbc import values
 from dbc.codec import Codec, Decoded
 from dbc.rxstats import RxStats
-from dbc.step import Frame, LoopView, Transmitter, loop_stats_values
+from dbc.step import Frame, LoopView, Transmitter, due, loop_stats_values
 from ecu.app import EcuApp, EcuConfig
 from ecu.diagnostics import Dtc
 from ecu.isotp import IsoTp
@@ -83,9 +85,11 @@ class EcuStep:
         self._dtc_row = 0
         self._fb_ok = 0  # the feedback's receive counters at the last step
         self._fb_bad = 0
+        self._k_prev = -1  # the deadline index of the previous step (dbc.step.due)
 
     def step(self, now: float, k: int, frames: Sequence[Decoded], rx: RxStats, loop: LoopView) -> list[Frame]:
         app = self.app
+        k_prev, self._k_prev = self._k_prev, k
         fb = rx.per_message["WG_Feedback"]
         # the E2E state machine sees this step's verdicts on the feedback; the port counted them on receipt
         fb_ok, fb_bad = fb.ok - self._fb_ok, fb.errors - self._fb_bad
@@ -114,12 +118,12 @@ class EcuStep:
             for dtc in dict.fromkeys(changed):  # each changed DTC once, in order
                 self._send_dtc(dtc)
             changed.clear()
-        if k % 10 == 0:
+        if due(k_prev, k, 10):
             self._send_status()
             dtcs = list(app.monitors.dtcs.values())
             self._send_dtc(dtcs[self._dtc_row % len(dtcs)])
             self._dtc_row += 1
-        if k % 100 == 0:
+        if due(k_prev, k, 100):
             self._send_slow(rx, loop)
         if self.diag_active:
             self._diagnostics(now, rx, loop)

@@ -2,7 +2,8 @@
 
 Per 1 ms step: take the commands that arrived, integrate the plant to now,
 sample the sensor, send WG_Feedback; every 10 ms ENG_Status and the HIL
-truth; every 100 ms the fault and loop status.  Commands are taken as
+truth; every 100 ms the fault and loop status (a late step past such a turn
+sends what was due: :func:`dbc.step.due`).  Commands are taken as
 arriving at the step that sees them (a real actuator samples its input too).
 
 Faults (:mod:`emulator.faults`) act at three places: the sensor voltage
@@ -21,7 +22,7 @@ from typing import ClassVar
 from dbc.codec import Codec, Decoded
 from dbc.errors import ConfigError
 from dbc.rxstats import RxStats
-from dbc.step import Frame, LoopView, Transmitter, loop_stats_values
+from dbc.step import Frame, LoopView, Transmitter, due, loop_stats_values
 from emulator.engine import Engine
 from emulator.faults import FaultInjector
 from emulator.registry import make_actuator
@@ -83,9 +84,11 @@ class EmulatorStep:
         self._last_cmd_t: float | None = None
         self._timed_out = False
         self._t_prev: float | None = None
+        self._k_prev = -1  # the deadline index of the previous step (dbc.step.due)
 
     def step(self, now: float, k: int, frames: Sequence[Decoded], rx: RxStats, loop: LoopView) -> list[Frame]:
         act = self.actuator
+        k_prev, self._k_prev = self._k_prev, k
         for frame in frames:
             sig = frame.signals
             if frame.name == "WG_Command":
@@ -146,7 +149,7 @@ class EmulatorStep:
                 out.raw(0x001, bytes([i & 0xFF] * 8))
         else:
             out.send("WG_Feedback", feedback)
-        if k % 10 == 0:
+        if due(k_prev, k, 10):
             if not (busy and faults.suppress("ENG_Status")):
                 out.send(
                     "ENG_Status",
@@ -176,7 +179,7 @@ class EmulatorStep:
                     "TruthAux_TankPressure": min(max(getattr(act, "tank_kpa", 0.0), 0.0), 127.5),
                 },
             )
-        if k % 100 == 0:
+        if due(k_prev, k, 100):
             out.send(
                 "HIL_FaultStatus",
                 {

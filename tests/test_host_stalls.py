@@ -124,3 +124,19 @@ async def test_a_stall_is_refused_for_a_node_the_bench_does_not_have() -> None:
             bench.stall("engine", 0.01)
         with pytest.raises(ConfigError, match=">= 0"):
             bench.stall("ecu", float("nan"))
+
+
+def test_a_periodic_message_is_due_once_per_multiple_crossed() -> None:
+    from dbc.step import due
+
+    assert [k for k in range(-1, 35) if due(k - 1, k, 10)] == [0, 10, 20, 30]  # on time: k % 10 == 0
+    assert due(499, 515, 10) and not due(515, 516, 10)  # a late tick past 510 sends it, once
+    assert not due(501, 509, 10) and due(-1, 0, 100)
+
+
+@pytest.mark.asyncio
+async def test_a_node_resuming_from_a_stall_sends_its_10_ms_messages_at_once() -> None:
+    """A 35 ms ECU stall from 0.5 s: ECU_Status comes again at 0.535 s, not at the next multiple (0.540 s)."""
+    bench = await _stalled("ecu", 0.035, after_s=0.1)
+    t, _ = bench.trace.signal("Status_Mode")
+    assert float(np.diff(t).max()) == pytest.approx(0.035, abs=1e-6)

@@ -72,6 +72,14 @@ def positive_int(text: str) -> int:
     return value
 
 
+def non_negative_int(text: str) -> int:
+    """An integer >= 0."""
+    value = _integer(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, not {text!r}")
+    return value
+
+
 def rt_priority(text: str) -> int:
     """A SCHED_FIFO priority, 1..99, or 0 for none."""
     value = _integer(text)

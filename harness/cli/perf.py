@@ -1,4 +1,4 @@
-"""``wgbench perf``: the benchmarks (simulated time; ``--realtime``; ``--floor``)."""
+"""``wgbench perf``: the benchmarks (simulated time; ``--realtime``; ``--floor``); ``wgbench soak``."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ from harness.cli.args import (
     add_bus_arguments,
     add_scheduling_arguments,
     add_seed_argument,
+    non_negative_float,
+    non_negative_int,
     positive_float,
     positive_int,
     scheduling_from_namespace,
@@ -17,7 +19,7 @@ from harness.runtime.rtclock import DEFAULT_HOLD_S, DEFAULT_SLICE_S
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """``perf``."""
+    """``perf`` and ``soak``."""
     help_text = "benchmark: real-time factor of the simulated-time bench (--realtime: real-time bench)"
     p = subparsers.add_parser("perf", help=help_text, description=help_text)
     p.add_argument("--seconds", type=positive_float, default=10.0, help="simulated seconds per run (default 10)")
@@ -65,6 +67,34 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         },
     )
     p.set_defaults(handler=_perf)
+
+    help_text = (
+        "benchmark: the real-time bench for MINUTES beside LOAD busy-loop processes; prints confirmed and "
+        "pending DTCs, safe-state entries, the largest gaps, frames lost; exit 3 on a confirmed DTC or a safe state"
+    )
+    p = subparsers.add_parser("soak", help=help_text, description=help_text)
+    p.add_argument("--minutes", type=positive_float, default=10.0, help="how long to run (default 10)")
+    p.add_argument("--load", type=non_negative_int, default=1, help="busy-loop processes beside the bench (default 1)")
+    p.add_argument(
+        "--spawn-every",
+        type=non_negative_float,
+        default=30.0,
+        metavar="S",
+        help="start a short-lived process (wgbench scenarios) every S seconds (default 30; 0: never)",
+    )
+    add_bus_arguments(p, help_text="python-can bus (default udp_multicast:239.74.71.1 on lo)", lan_multicast=False)
+    add_seed_argument(p, 1, "unit serial (default 1)")
+    add_scheduling_arguments(p, spin_default_s=0.0, help_text={"spin_us": "the nodes' busy-wait per tick (us)"})
+    p.set_defaults(handler=_soak)
+
+
+def _soak(args: argparse.Namespace) -> int:
+    from harness.perf.soak import run_soak
+
+    bus = BusOptions.from_namespace(args)
+    return run_soak(
+        args.minutes, args.load, bus.spec, args.seed, scheduling_from_namespace(args), spawn_every_s=args.spawn_every
+    )
 
 
 def _perf(args: argparse.Namespace) -> int:

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from dbc.codec import Codec, Decoded
 from dbc.errors import ConfigError
 from dbc.rxstats import RxStats
-from dbc.step import Frame, LoopView, Transmitter
+from dbc.step import Frame, LoopView, Transmitter, due
 from dbc.values import DemandMode, DemandRequest, FaultAction, FaultId, FaultMode
 
 RX = (
@@ -52,6 +52,7 @@ class VehicleStep:
         self._faults: list[dict[str, float]] = []
         self._engine_dirty = False
         self.latest: dict[str, dict[str, float]] = {}
+        self._k_prev = -1  # the deadline index of the previous step (dbc.step.due)
 
     # --- what a test or the CLI asks for --------------------------------------
     def set_demand(self, position_pct: float) -> None:
@@ -108,6 +109,7 @@ class VehicleStep:
         self.request = request
 
     def step(self, now: float, k: int, frames: Sequence[Decoded], rx: RxStats, loop: LoopView) -> list[Frame]:
+        k_prev, self._k_prev = self._k_prev, k
         for frame in frames:
             self.latest[frame.name or ""] = dict(frame.signals)
         out = self.out
@@ -124,7 +126,7 @@ class VehicleStep:
         for values in self._faults:
             out.send("HIL_FaultInject", values)
         self._faults.clear()
-        if self._engine is not None and (self._engine_dirty or k % 10 == 0):
+        if self._engine is not None and (self._engine_dirty or due(k_prev, k, 10)):
             speed, throttle, ramp = self._engine
             out.send(
                 "HIL_EngineCmd",

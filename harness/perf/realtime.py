@@ -122,7 +122,8 @@ class Listener:
         return np.asarray(cmd_fb), np.asarray(fb_cmd)
 
 
-async def _wait_for(listener_seen: dict[str, bool], names: tuple[str, ...], timeout_s: float) -> None:
+async def wait_for_frames(listener_seen: dict[str, bool], names: tuple[str, ...], timeout_s: float) -> None:
+    """Until every message of ``names`` has been seen (``listener_seen``); BenchTimeoutError after ``timeout_s``."""
     try:
         async with asyncio.timeout(timeout_s):
             while not all(listener_seen.get(n) for n in names):
@@ -167,7 +168,7 @@ async def measure(
                 vehicle.set_engine(2400.0, 25.0)
                 vehicle.set_demand(80.0)
                 async with wiring.node_for(vehicle, clock, bus, codec, realtime=True, tap=tap):
-                    await _wait_for(seen, ("WG_Feedback", "WG_Command", "ECU_Status"), 60.0)
+                    await wait_for_frames(seen, ("WG_Feedback", "WG_Command", "ECU_Status"), 60.0)
                     quiet_gc()
                     await asyncio.sleep(warmup_s)
                     pids = {c.name: c.pid for c in children}
