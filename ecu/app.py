@@ -23,7 +23,10 @@ lag.  Both features belong to the electric wastegate (:data:`FEATURES`).
 
 Diagnostics run every sample (:class:`~ecu.monitors.Monitors`), the ECU's
 own watchdog among them (the time since the previous sample: a step that
-comes late by far more than its period is a stall of the ECU itself); a
+comes late by far more than its period is a stall of the ECU itself); the
+time the ECU did not run is not held against its feedback and engine
+timeouts (as AUTOSAR Com counts its deadlines in main-function cycles), so
+a stall of the whole host is the watchdog's, not a lost feedback; a
 Demand_Request CLEAR_DTC clears them.
 """
 
@@ -176,17 +179,27 @@ class EcuApp:
     # --- one sample -----------------------------------------------------------
     def step(self, t: float) -> tuple[bool, float]:
         """The command for this sample: (energised, duty %)."""
+        lim = self.cfg.limits
+        t_prev, self._t_step = self._t_step, t
+        gap = 0.0 if t_prev is None else t - t_prev
+        if t_prev is not None and gap > lim.watchdog_pending_s:
+            # the ECU itself did not run (its watchdog files that): the time is not held against its inputs,
+            # so a stall of the whole host (sender and ECU at once) is not a lost feedback on resume
+            credit = gap - lim.sample_period_s
+            if self.t_feedback is not None and self.t_feedback <= t_prev:
+                self.t_feedback += credit
+            if self.t_engine is not None and self.t_engine <= t_prev:
+                self.t_engine += credit
         t_fb = self.t_feedback
         fresh = t_fb is not None and t - t_fb <= self.cfg.feedback_timeout_s
-        overdue = t_fb is not None and t - t_fb > self.cfg.limits.feedback_pending_s
-        t_prev, self._t_step = self._t_step, t
+        overdue = t_fb is not None and t - t_fb > lim.feedback_pending_s
         measured = self.calibration.position(self.voltage_v) if self.voltage_v is not None else 0.0
         self.reaction = reaction = self.monitors.sample_values(
             t,
             self.voltage_v,
             fresh,
             self.e2e.state,
-            self.t_engine is not None and t - self.t_engine <= self.cfg.limits.engine_timeout_s,
+            self.t_engine is not None and t - self.t_engine <= lim.engine_timeout_s,
             self.t_engine is not None,
             self.mode is Mode.POSITION_CONTROL,
             self.demand_pct,
@@ -197,7 +210,7 @@ class EcuApp:
             self.learn_failed,
             self.engine_rpm,
             overdue,
-            0.0 if t_prev is None else t - t_prev,
+            gap,
         )
         if self.voltage_v is None:
             return self._output(Mode.INIT, False, 50.0)

@@ -210,6 +210,7 @@ class DiagnosticLimits:
     e2e_window: int = 10
     # no WG_Feedback for this long (5 periods): FEEDBACK_TIMEOUT pending, confirmed at the feedback timeout
     feedback_pending_s: float = 0.005
+    sample_period_s: float = 0.001  # the ECU's step
     # the ECU's own loop: a step this long after the previous one is a stall (pending; 5 periods) ...
     watchdog_pending_s: float = 0.005
     # ... and beyond this one it is confirmed: as long as the actuator waits for a command before it

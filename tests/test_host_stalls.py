@@ -10,11 +10,13 @@ stalls 200 ms files its own DTC (ECU_WATCHDOG) and keeps controlling.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from ecu.app import Mode
-from ecu.diagnostics import DtcId
+from ecu.app import EcuConfig, Mode
+from ecu.diagnostics import DiagnosticLimits, DtcId
 from emulator.faults import FaultId
 from harness.sim import SimBench
 
@@ -140,3 +142,44 @@ async def test_a_node_resuming_from_a_stall_sends_its_10_ms_messages_at_once() -
     bench = await _stalled("ecu", 0.035, after_s=0.1)
     t, _ = bench.trace.signal("Status_Mode")
     assert float(np.diff(t).max()) == pytest.approx(0.035, abs=1e-6)
+
+
+@pytest.mark.asyncio
+@pytest.mark.parametrize("credit", [True, False], ids=["credited", "without-credit"])
+async def test_a_stall_of_the_whole_host_is_the_watchdogs_not_a_lost_feedback(credit: bool) -> None:
+    """Emulator and ECU stalled 30 ms at once, the emulator resuming a tick after the ECU: the ECU's
+    own stall is not held against its feedback timeout, so nothing confirms; only the watchdog is pending.
+    An ECU that does not notice its stall (watchdog off) takes the same stall for a lost feedback."""
+    cfg = None if credit else EcuConfig(limits=replace(DiagnosticLimits(), watchdog_pending_s=1.0, watchdog_s=2.0))
+    async with SimBench(seed=1, start_pct=60.0, ecu_config=cfg) as bench:
+        bench.demand(60.0)
+        await bench.run_for(T_STALL)
+        bench.stall("ecu", 0.030)
+        bench.stall("emulator", 0.031)
+        await bench.run_for(0.5)
+        monitors = bench.ecu.app.monitors
+        if not credit:
+            assert _confirmed(bench) == {"FEEDBACK_TIMEOUT"} and _safe_state_seen(bench)
+            return
+        assert _confirmed(bench) == set() and not _safe_state_seen(bench)
+        assert monitors.dtcs[DtcId.ECU_WATCHDOG].occurrences == 1
+        assert monitors.dtcs[DtcId.FEEDBACK_TIMEOUT].occurrences == 0
+
+
+@pytest.mark.asyncio
+async def test_after_its_own_stall_the_ecu_still_confirms_a_feedback_that_stays_away() -> None:
+    """The credit covers the ECU's own stall, no more: a feedback lost meanwhile is confirmed 20 ms of the
+    ECU's running time after the last frame."""
+    async with SimBench(seed=1, start_pct=60.0, fault_injection=True) as bench:
+        bench.demand(60.0)
+        await bench.run_for(T_STALL)
+        bench.vehicle.inject(int(FaultId.FEEDBACK_DROP), param=1.0)
+        await bench.run_for(0.002)
+        bench.stall("ecu", 0.030)
+        await bench.run_for(0.2)
+        d = bench.ecu.app.monitors.dtcs[DtcId.FEEDBACK_TIMEOUT]
+        assert d.confirmed and d.confirmed_t is not None
+        t_fb, _ = bench.trace.signal("Feedback_SensorVoltage")
+        running = d.confirmed_t - float(t_fb[-1]) - 0.029  # less the 30 ms stall but its own period
+        assert 0.020 < running <= 0.0215
+        assert _safe_state_seen(bench)
