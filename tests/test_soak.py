@@ -87,3 +87,10 @@ def test_a_short_soak_beside_a_cpu_hog_confirms_nothing(loopback_multicast: None
     assert re.search(r"^safe-state entries: 0$", out, re.M), out[-2000:]
     assert re.search(r"^frames lost: \d+", out, re.M) and "largest gap between frames: WG_Feedback" in out
     assert proc.returncode == 0, out[-2000:]
+
+
+@pytest.mark.parametrize("args", [["--minutes", "nan"], ["--minutes", "0"], ["--load", "-1"], ["--spawn-every", "-2"]])
+def test_soak_refuses_numbers_that_mean_nothing_in_one_line(args: list[str]) -> None:
+    proc = subprocess.run(wgbench_argv("soak", *args), capture_output=True, text=True, timeout=60, check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()[-1]) and "error:" in proc.stderr
