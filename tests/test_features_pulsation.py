@@ -93,8 +93,11 @@ def test_without_engine_speed_the_filter_falls_back_to_its_lowest_cutoff() -> No
     app.step(0.051)
     assert app.pulsation.cutoff_hz == pytest.approx(f_cutoff(P, 3000.0))
     t_stale = 0.05 + P.stale_s + 0.01  # ten ENG_Status periods without one: stale
-    app.on_feedback(t_stale, 2.5)
-    app.step(t_stale)
+    # the ECU samples every 1 ms meanwhile (a step that came only now would be its own stall, which is
+    # not held against its inputs)
+    for k in range(52, round(t_stale * 1e3) + 1):
+        app.on_feedback(k * 1e-3, 2.5)
+        app.step(k * 1e-3)
     assert app.pulsation.cutoff_hz == P.f_fallback_hz
     assert app.pulsation_active
 
