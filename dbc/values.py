@@ -86,6 +86,7 @@ class DtcIndex(enum.IntEnum):
     VACUUM_LOW = 9
     COMMAND_INTRUSION = 10
     AUTH_FAILED = 11
+    ECU_WATCHDOG = 12
 
 
 class RxStatsMessage(enum.IntEnum):

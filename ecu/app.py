@@ -21,7 +21,12 @@ The measured position passes the pulsation filter of eq. (13)
 (:mod:`ecu.pulsation`), retuned from ENG_Status; the controller is told its
 lag.  Both features belong to the electric wastegate (:data:`FEATURES`).
 
-Diagnostics run every sample (:class:`~ecu.monitors.Monitors`); a
+Diagnostics run every sample (:class:`~ecu.monitors.Monitors`), the ECU's
+own watchdog among them (the time since the previous sample: a step that
+comes late by far more than its period is a stall of the ECU itself); the
+time the ECU did not run is not held against its feedback and engine
+timeouts (as AUTOSAR Com counts its deadlines in main-function cycles), so
+a stall of the whole host is the watchdog's, not a lost feedback; a
 Demand_Request CLEAR_DTC clears them.
 """
 
@@ -142,6 +147,7 @@ class EcuApp:
         self._engine_fresh: bool | None = None  # None: not tuned yet
         self.e2e = E2EStateMachine(window=cfg.limits.e2e_window)
         self.reaction = Reaction.NONE
+        self._t_step: float | None = None  # the previous sample: the watchdog measures the gap to it
 
     # --- inputs ---------------------------------------------------------
     def on_feedback(self, t: float, voltage_v: float, motor_fault: bool = False, overtemp: bool = False) -> None:
@@ -157,8 +163,8 @@ class EcuApp:
             e2e.check(True)
         for _ in range(bad_frames):
             e2e.check(False)
-        if not ok_frames and not bad_frames and self.t_feedback is not None and t - self.t_feedback > 0.0025:
-            e2e.check(False)  # no new data although a frame is 1 ms due: tolerant of a frame's jitter
+        if not ok_frames and not bad_frames and self.t_feedback is not None:
+            e2e.no_new_data()  # counted apart: the feedback timeout supervises it in time
 
     def on_demand(self, t: float, mode: int, position_pct: float, request: int, duty_pct: float) -> None:
         self.demand_mode = DemandMode(mode)
@@ -190,14 +196,27 @@ class EcuApp:
     # --- one sample -----------------------------------------------------------
     def step(self, t: float) -> tuple[bool, float]:
         """The command for this sample: (energised, duty %)."""
-        fresh = self.t_feedback is not None and t - self.t_feedback <= self.cfg.feedback_timeout_s
+        lim = self.cfg.limits
+        t_prev, self._t_step = self._t_step, t
+        gap = 0.0 if t_prev is None else t - t_prev
+        if t_prev is not None and gap > lim.watchdog_pending_s:
+            # the ECU itself did not run (its watchdog files that): the time is not held against its inputs,
+            # so a stall of the whole host (sender and ECU at once) is not a lost feedback on resume
+            credit = gap - lim.sample_period_s
+            if self.t_feedback is not None and self.t_feedback <= t_prev:
+                self.t_feedback += credit
+            if self.t_engine is not None and self.t_engine <= t_prev:
+                self.t_engine += credit
+        t_fb = self.t_feedback
+        fresh = t_fb is not None and t - t_fb <= self.cfg.feedback_timeout_s
+        overdue = t_fb is not None and t - t_fb > lim.feedback_pending_s
         measured = self.calibration.position(self.voltage_v) if self.voltage_v is not None else 0.0
         self.reaction = reaction = self.monitors.sample_values(
             t,
             self.voltage_v,
             fresh,
             self.e2e.state,
-            self.t_engine is not None and t - self.t_engine <= self.cfg.limits.engine_timeout_s,
+            self.t_engine is not None and t - self.t_engine <= lim.engine_timeout_s,
             self.t_engine is not None,
             self.mode is Mode.POSITION_CONTROL,
             self.demand_pct,
@@ -207,6 +226,8 @@ class EcuApp:
             self.overtemp,
             self.learn_failed,
             self.engine_rpm,
+            overdue,
+            gap,
         )
         if self.security.safe_state and reaction < self._intrusion_reaction:
             self.reaction = reaction = self._intrusion_reaction

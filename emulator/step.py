@@ -2,7 +2,8 @@
 
 Per 1 ms step: take the commands that arrived, integrate the plant to now,
 sample the sensor, send WG_Feedback; every 10 ms ENG_Status and the HIL
-truth; every 100 ms the fault and loop status.  Commands are taken as
+truth; every 100 ms the fault and loop status (a late step past such a turn
+sends what was due: :func:`dbc.step.due`).  Commands are taken as
 arriving at the step that sees them (a real actuator samples its input too).
 
 Faults (:mod:`emulator.faults`) act at three places: the sensor voltage
@@ -21,7 +22,7 @@ from typing import ClassVar
 from dbc.codec import Codec, Decoded
 from dbc.errors import ConfigError
 from dbc.rxstats import RxCounters, RxStats
-from dbc.step import Frame, LoopView, Transmitter, loop_stats_values
+from dbc.step import Frame, LoopView, Transmitter, due, loop_stats_values
 from emulator.engine import Engine
 from emulator.faults import FaultInjector
 from emulator.registry import make_actuator
@@ -124,8 +125,11 @@ class EmulatorStep:
         self.command_stream = CommandStream()
         self._command_rx: RxCounters | None = None  # WG_Command's receive counters (found at the first step)
 
+        self._k_prev = -1  # the deadline index of the previous step (dbc.step.due)
+
     def step(self, now: float, k: int, frames: Sequence[Decoded], rx: RxStats, loop: LoopView) -> list[Frame]:
         act = self.actuator
+        k_prev, self._k_prev = self._k_prev, k
         cmd_rx = self._command_rx
         if cmd_rx is None:
             cmd_rx = self._command_rx = rx.counters("WG_Command")
@@ -198,7 +202,7 @@ class EmulatorStep:
                 out.raw(0x001, bytes([i & 0xFF] * 8))
         else:
             out.send("WG_Feedback", feedback)
-        if k % 10 == 0:
+        if due(k_prev, k, 10):
             if not (busy and faults.suppress("ENG_Status")):
                 out.send(
                     "ENG_Status",
@@ -228,7 +232,7 @@ class EmulatorStep:
                     "TruthAux_TankPressure": min(max(getattr(act, "tank_kpa", 0.0), 0.0), 127.5),
                 },
             )
-        if k % 100 == 0:
+        if due(k_prev, k, 100):
             # every request dropped on receipt counts as refused too (a sequence error, a bad CRC or MAC)
             inject_rx = rx.counters("HIL_FaultInject")
             dropped = inject_rx.errors + inject_rx.auth_failed
