@@ -57,6 +57,7 @@ BUS_MODULES = frozenset(
         "test_results.py",
         "test_security_multiproc.py",
         "test_send.py",
+        "test_soak.py",
         "test_total_multiproc.py",
         "test_udpbus.py",
         "test_udpwire.py",
