@@ -47,6 +47,7 @@ def test_unknown_scenario_is_one_clear_line() -> None:
     assert proc.returncode == 1
     assert proc.stderr.strip().splitlines() == [
         "wgbench run: error: unknown scenario 'no-such-scenario'; `wgbench scenarios` lists them"
+        " (or give a scenario file, FILE.toml)"
     ]
     assert "Traceback" not in proc.stderr
 

@@ -28,7 +28,7 @@ def fig(name: str, seed: int = 1) -> tuple[StepFigures, ...]:
 def test_every_vacuum_scenario_is_registered_with_its_figures_spec() -> None:
     for name in names():
         scn = SCENARIOS[name]
-        assert scn.actuator == "vacuum" and scn.spec is VACUUM_SPECS[scn.paper_figure]
+        assert scn.actuator == "vacuum" and scn.spec == VACUUM_SPECS[scn.paper_figure]
         # the lambda PI's shortfalls are named with their figures; the direction-aware law has none
         assert bool(scn.xfail) == (scn.controller == "lambda-pi"), name
         assert all(x.measured for x in scn.xfail)

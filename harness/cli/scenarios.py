@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import shlex
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dbc.errors import BenchError
-from harness.cli.args import add_output_arguments, add_seed_argument
+from harness.cli.args import add_bus_arguments, add_output_arguments, add_seed_argument, positive_float
 from harness.cli.identify import add_calibration_argument, add_unit_argument
+
+if TYPE_CHECKING:
+    from harness.experiments.spec import Scenario, ScenarioResult
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -17,16 +22,34 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p = subparsers.add_parser("scenarios", help=help_text, description=help_text)
     p.set_defaults(handler=_scenarios)
 
-    help_text = "run a scenario in simulated time, print its metrics"
+    help_text = "run a scenario (a name or a scenario file) in simulated time, or in real time on --bus"
     p = subparsers.add_parser("run", help=help_text, description=help_text)
-    p.add_argument("scenario", help="scenario name (see `wgbench scenarios`)")
-    add_seed_argument(p, 1, "unit and noise seed (default 1)")
+    p.add_argument("scenario", help="scenario name (see `wgbench scenarios`) or scenario file (FILE.toml)")
+    add_seed_argument(p, None, "unit and noise seed (default: the file's seed, else 1)")
     add_unit_argument(p)
     add_calibration_argument(p)
     p.add_argument("--log", type=Path, help="record every frame (.log candump, .asc, .blf, ... by extension)")
     p.add_argument("--plot", type=Path, help="write a plot in the paper's layout (.png)")
     p.add_argument("--report", type=Path, metavar="FILE", help="also write a self-contained HTML report")
     add_output_arguments(p, junit=True)
+    add_bus_arguments(
+        p,
+        help_text="run in real time on this python-can bus (e.g. udp_multicast:239.74.71.1) instead of simulated "
+        "time: the vehicle side plays the scenario, the judge reads the bus",
+    )
+    p.add_argument(
+        "--nodes",
+        choices=("processes", "external", "local"),
+        default="processes",
+        help="with --bus: emulator and ECU as child processes (default), already on the bus, or in this process",
+    )
+    p.add_argument(
+        "--ready-timeout",
+        type=positive_float,
+        default=30.0,
+        metavar="S",
+        help="with --bus: wait for the nodes this long",
+    )
     p.set_defaults(handler=_run)
 
     help_text = "run several scenarios; write one self-contained HTML page with each one's plot and tables"
@@ -45,11 +68,15 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 
 
 def _scenarios(args: argparse.Namespace) -> int:
+    from harness.experiments.scenario_file import shipped_files
     from harness.experiments.scenarios import SCENARIOS
 
     width = max(len(n) for n in SCENARIOS)
     for name, scn in SCENARIOS.items():
         print(f"{name:<{width}}  {scn.description}")
+    files = shipped_files()
+    if files:
+        print(f"scenario files: {files[0].parent}  (wgbench run NAME, or a file of your own: wgbench run FILE.toml)")
     return 0
 
 
@@ -59,9 +86,10 @@ def _run(args: argparse.Namespace) -> int:
     from harness.nodes import params
 
     kwargs = {}
+    scenario = get(args.scenario)
+    seed = args.seed if args.seed is not None else scenario.seed if scenario.seed is not None else 1
     if args.unit is not None:
         unit, actuator = params.load_unit(args.unit)
-        scenario = get(args.scenario)
         if actuator != scenario.actuator:
             raise BenchError(
                 f"{args.unit} describes a {actuator} unit; scenario {scenario.name} is {scenario.actuator}"
@@ -72,7 +100,10 @@ def _run(args: argparse.Namespace) -> int:
         from harness.analysis.plot import plot_format
 
         plot_format(args.plot)  # a plot that cannot be written is refused before the run
-    result = run_scenario(args.scenario, seed=args.seed, record=args.log, ecu_config=cfg, **kwargs)
+    if args.bus is not None:
+        result = _run_realtime(args, scenario, seed)
+    else:
+        result = run_scenario(scenario, seed=seed, record=args.log, ecu_config=cfg, **kwargs)
     if not args.json:
         print_result(result)
         if args.log:
@@ -98,6 +129,28 @@ def _run(args: argparse.Namespace) -> int:
 
         emit(run_json(result, args.log, args.plot))
     return 0 if result.passed else 3
+
+
+def _run_realtime(args: argparse.Namespace, scenario: Scenario, seed: int) -> ScenarioResult:
+    from dataclasses import replace
+
+    from harness.cli.results import stdout_to_stderr
+    from harness.experiments.rtscenario import run_realtime
+
+    if args.unit is not None:
+        scenario = replace(scenario, unit_file=str(args.unit))
+    if args.calibration is not None:
+        scenario = replace(scenario, calibration_file=str(args.calibration))
+    with stdout_to_stderr() if args.json else contextlib.nullcontext():
+        return run_realtime(
+            scenario,
+            args.bus,
+            nodes=args.nodes,
+            seed=seed,
+            record=args.log,
+            allow_lan_multicast=args.allow_lan_multicast,
+            ready_timeout_s=args.ready_timeout,
+        )
 
 
 def _report(args: argparse.Namespace) -> int:

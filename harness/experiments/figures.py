@@ -15,13 +15,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from emulator.electric import ElectricParams
+from harness.experiments.spec import Check, Scenario, ScenarioResult
 
 if TYPE_CHECKING:
-    pass
+    from collections.abc import Callable, Mapping
 
-from harness.experiments.spec import (
-    ScenarioResult,
-)
+    from harness.analysis.trace import Trace
 
 AUTOFIND_ACCURACY_PCT = 0.5  # of travel, either way
 AUTOFIND_TIME_S = (0.5, 4.0)  # the paper's fig. 11 finds the lower stop after about 6.5 s
@@ -115,3 +114,79 @@ def _hold_figures(result: ScenarioResult) -> dict[str, float]:
     """The largest deviation from the held 50 % while the engine ramps (from the ramp's start to the step)."""
     _, y = result.trace.window("Truth_Position", result.t0 + 0.5, result.t0 + 2.5)
     return {"hold_deviation_pct": float(np.max(np.abs(y - 50.0))) if y.size else math.nan}
+
+
+# --- the judges a scenario file names (``judge = "autofind"``) ------------------------------
+JUDGES: dict[str, Callable[[ScenarioResult], Mapping[str, float]]] = {
+    "autofind": _autofind_figures,  # stop_closed_error_pct, stop_open_error_pct, learning_time_s, ...
+    "landing": _landing_figures,  # impact_speed_pct_s, landing_pwm_min/max_pct, landing_time_s, seal_force_n, sealed
+    "pulsation": _pulsation_figures,  # ripple_pct, filter_flag; with a reference: ripple_off_pct, ripple_reduction_db
+    "hold": _hold_figures,  # hold_deviation_pct
+}
+JUDGE_FIGURES: dict[str, tuple[str, ...]] = {
+    "autofind": ("stop_closed_error_pct", "stop_open_error_pct", "learning_time_s", "steps_start_after_find_s"),
+    "landing": (
+        "impact_speed_pct_s",
+        "landing_pwm_min_pct",
+        "landing_pwm_max_pct",
+        "landing_time_s",
+        "seal_force_n",
+        "sealed",
+    ),
+    "pulsation": ("ripple_pct", "filter_flag", "ripple_off_pct", "ripple_reduction_db"),
+    "hold": ("hold_deviation_pct",),
+}
+
+
+# --- DTC and safe-state bounds, read off the frames on the bus ---------------------------------
+OPEN_PCT = 5.0  # the valve counts as open at or below this position (95 % open)
+
+
+def _first(t: np.ndarray, mask: np.ndarray, after: float) -> float:
+    idx = np.nonzero(mask & (t >= after))[0]
+    return float(t[idx[0]]) if idx.size else math.inf
+
+
+def _fault_instant(trace: Trace, after: float) -> float:
+    """The first HIL_FaultInject at or after ``after`` (``after`` itself where the trace has none)."""
+    t, _ = trace.signal("Fault_Id")
+    later = t[t >= after - 1e-9]
+    return float(later[0]) if later.size else after
+
+
+def fault_bounds(scenario: Scenario, trace: Trace, t0: float) -> list[Check]:
+    """The rows of the scenario's DTC and safe-state bounds on a finished run (``t0``: its t = 0)."""
+    from ecu.app import SAFE_OPEN_DUTY_PCT
+    from ecu.monitors import Reaction
+
+    rows: list[Check] = []
+    if not scenario.dtc_bounds and not scenario.safe_bounds:
+        return rows
+    t_dtc, dtcs = trace.message("ECU_Dtc")
+    confirmed = dtcs["Dtc_Confirmed"] == 1 if t_dtc.size else np.zeros(0, dtype=bool)
+    for b in scenario.dtc_bounds:
+        start = _fault_instant(trace, t0 + b.after_s)
+        mask = (dtcs["Dtc_Index"] == b.dtc) & confirmed if t_dtc.size else confirmed
+        rows.append(Check(b.name, _first(t_dtc, mask, start) - start, b.lo, b.hi, "s"))
+    safe_duty = scenario.ecu.get("safe_open_duty_pct") or SAFE_OPEN_DUTY_PCT[scenario.actuator]
+    for sb in scenario.safe_bounds:
+        start = _fault_instant(trace, t0 + sb.after_s)
+        # the reaction follows a confirmed DTC: a command that merely looks like it before is control
+        reacted = _first(t_dtc, confirmed, start) if t_dtc.size else math.inf
+        safe = math.inf
+        if sb.reaction == Reaction.DEENERGISE:
+            t, v = trace.signal("Command_Mode")
+            safe = _first(t, v == 0, reacted)
+        elif sb.reaction == Reaction.DRIVE_OPEN:
+            t, values = trace.message("WG_Command")
+            if t.size:
+                on = (values["Command_Mode"] == 1) & (np.abs(values["Command_Duty"] - safe_duty) < 0.01)
+                safe = _first(t, on, reacted)
+        elif sb.reaction == Reaction.BOOST_LIMIT:
+            t, v = trace.signal("Status_BoostLimitRequest")
+            safe = _first(t, v == 1, reacted)
+        rows.append(Check("safe_state_s", safe - start, 0.0, sb.hi, "s"))
+        if math.isfinite(sb.open_hi):
+            t, pos = trace.signal("Truth_Position")
+            rows.append(Check("valve_open_s", _first(t, pos <= OPEN_PCT, start) - start, 0.0, sb.open_hi, "s"))
+    return rows

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -34,13 +34,17 @@ from ecu.app import EcuConfig
 from harness.analysis.metrics import step_metrics
 from harness.analysis.trace import Trace
 from harness.experiments.catalogue import CATALOGUE, FIG19_STEPS, VACUUM_LAMBDAS, VACUUM_SPECS
-from harness.experiments.figures import AUTOFIND_ACCURACY_PCT, AUTOFIND_TIME_S, SOFT_LANDING_BAND
+from harness.experiments.figures import AUTOFIND_ACCURACY_PCT, AUTOFIND_TIME_S, SOFT_LANDING_BAND, fault_bounds
 from harness.experiments.spec import (
     AUTOFIND_TIMEOUT_S,
     FIG14_SPEC,
     Check,
+    DtcBound,
     EngineStep,
+    FaultEvent,
     FigureBound,
+    RequestEvent,
+    SafeStateBound,
     Scenario,
     ScenarioResult,
     Step,
@@ -48,6 +52,8 @@ from harness.experiments.spec import (
     XFail,
     _xfail,
 )
+from harness.nodes import params
+from harness.nodes.vehicle import VehicleStep
 from harness.sim import SimBench, run_in_sim_time
 
 if TYPE_CHECKING:
@@ -64,8 +70,12 @@ __all__ = [
     "VACUUM_LAMBDAS",
     "VACUUM_SPECS",
     "Check",
+    "DtcBound",
     "EngineStep",
+    "FaultEvent",
     "FigureBound",
+    "RequestEvent",
+    "SafeStateBound",
     "Scenario",
     "ScenarioResult",
     "Step",
@@ -91,27 +101,74 @@ def _index(scenarios: list[Scenario]) -> dict[str, Scenario]:
 SCENARIOS: dict[str, Scenario] = _index(CATALOGUE)
 
 
-def get(name: str) -> Scenario:
-    """The scenario called ``name``."""
+def get(name: str | Path) -> Scenario:
+    """The scenario called ``name``, or the scenario file ``name`` (a path ending in ``.toml``)."""
+    if str(name).endswith(".toml"):
+        from harness.experiments.scenario_file import load
+
+        return load(name)
     try:
-        return SCENARIOS[name]
+        return SCENARIOS[str(name)]
     except KeyError:
-        raise ConfigError(f"unknown scenario {name!r}; `wgbench scenarios` lists them") from None
+        raise ConfigError(
+            f"unknown scenario {str(name)!r}; `wgbench scenarios` lists them (or give a scenario file, FILE.toml)"
+        ) from None
 
 
-async def play(bench: SimBench, scenario: Scenario) -> None:
-    """Drive a running bench through the scenario's demand steps and engine changes."""
-    events: list[tuple[float, int, Step | EngineStep]] = [(s.t_s, 0, s) for s in scenario.steps]
-    events += [(e.t_s, 1, e) for e in scenario.engine_steps]
-    t_prev = 0.0
-    for t_s, _, event in sorted(events, key=lambda ev: (ev[0], ev[1])):
-        await bench.run_for(t_s - t_prev)
-        if isinstance(event, Step):
+class Driven(Protocol):
+    """What :func:`play` drives: :class:`~harness.sim.SimBench` or
+    :class:`~harness.realtime.bench.RealtimeBench`."""
+
+    vehicle: VehicleStep
+
+    async def run_for(self, seconds: float) -> None: ...
+    def demand(self, position_pct: float) -> None: ...
+    def open_loop(self, duty_pct: float) -> None: ...
+    def standby(self) -> None: ...
+    def engine(self, speed_rpm: float, throttle_pct: float, ramp_rpm_s: float = 0.0) -> None: ...
+
+    @property
+    def now(self) -> float: ...
+
+
+_Event = Step | EngineStep | RequestEvent | FaultEvent
+
+
+def _apply(bench: Driven, event: _Event) -> None:
+    if isinstance(event, Step):
+        if event.mode == "position":
             bench.demand(event.demand_pct)
+        elif event.mode == "open_loop":
+            bench.open_loop(event.duty_pct)
         else:
-            bench.engine(event.speed_rpm, event.throttle_pct, event.ramp_rpm_s)
+            bench.standby()
+    elif isinstance(event, EngineStep):
+        bench.engine(event.speed_rpm, event.throttle_pct, event.ramp_rpm_s)
+    elif isinstance(event, RequestEvent):
+        bench.vehicle.send_request(event.request)
+    else:
+        bench.vehicle.inject(
+            event.fault, mode=event.mode, param=event.param, duration_s=event.duration_s, action=event.action
+        )
+
+
+async def play(bench: Driven, scenario: Scenario, absolute: bool = False) -> None:
+    """Drive a running bench through the scenario's demand steps, engine changes, requests and faults.
+
+    In simulated time each wait is the time to the next event; ``absolute`` (real time) waits until the
+    event's time from the start, so that the host's delays do not add up.
+    """
+    events: list[tuple[float, int, _Event]] = [(s.t_s, 0, s) for s in scenario.steps]
+    events += [(e.t_s, 1, e) for e in scenario.engine_steps]
+    events += [(r.t_s, 2, r) for r in scenario.requests]
+    events += [(f.t_s, 3, f) for f in scenario.faults]
+    t_prev = 0.0
+    t0 = bench.now
+    for t_s, _, event in sorted(events, key=lambda ev: (ev[0], ev[1])):
+        await bench.run_for(max(0.0, t0 + t_s - bench.now) if absolute else t_s - t_prev)
+        _apply(bench, event)
         t_prev = t_s
-    await bench.run_for(scenario.duration_s - t_prev)
+    await bench.run_for(max(0.0, t0 + scenario.duration_s - bench.now) if absolute else scenario.duration_s - t_prev)
 
 
 def evaluate(
@@ -130,17 +187,21 @@ def evaluate(
     result = ScenarioResult(scenario, seed, trace, t0=t0, unit=unit, reference=reference)
     t, y = trace.signal("Truth_Position")
     steps = scenario.steps
-    spec = scenario.spec
     for i in range(1, len(steps)):
         prev, step = steps[i - 1], steps[i]
+        if step.mode != "position":
+            continue
+        spec = step.spec or scenario.spec
         t_step = t0 + step.t_s
         t_end = steps[i + 1].t_s if i + 1 < len(steps) else scenario.duration_s
+        # a step is judged until the next step, or the next fault injected after it
+        t_end = min([t_end] + [f.t_s for f in scenario.faults if step.t_s < f.t_s < t_end])
         before = np.nonzero(t < t_step)[0]
         start = float(y[before[-1]]) if before.size else prev.demand_pct
         band = spec.band_frac if spec else 0.02
         m = step_metrics(t, y, t_step, start, step.demand_pct, t0 + t_end, band_frac=band)
         checks: tuple[Check, ...] = ()
-        if spec is not None:
+        if spec is not None and step.judged:
             checks = tuple(
                 Check(name, value, lo, hi, _UNITS[name], _xfail(scenario.xfail, name, i, seed))
                 for name, value, lo, hi in spec.limits(m)
@@ -151,6 +212,8 @@ def evaluate(
         for b in scenario.figures:
             value = float(values.get(b.name, math.nan))
             result.figures.append(Check(b.name, value, b.lo, b.hi, b.unit, _xfail(scenario.xfail, b.name, 0, seed)))
+    for row in fault_bounds(scenario, trace, t0):
+        result.figures.append(replace(row, xfail=_xfail(scenario.xfail, row.name, 0, seed)))
     return result
 
 
@@ -182,8 +245,14 @@ async def run_scenario_async(
     ``ecu_config`` is the calibration to start from (:func:`scenario_config`);
     ``bench_kwargs`` go to the bench (e.g. ``unit=``).
     """
+    if ecu_config is None and scenario.calibration_file is not None:
+        ecu_config = params.load_calibration(scenario.calibration_file)
     cfg = scenario_config(scenario, ecu_config)
     kwargs: dict[str, Any] = {"start_pct": scenario.steps[0].demand_pct, **scenario.bench, **bench_kwargs}
+    if scenario.unit_file is not None:
+        kwargs.setdefault("unit", scenario.unit_file)
+    if scenario.faults:
+        kwargs["fault_injection"] = True
     async with SimBench(
         actuator=scenario.actuator,
         seed=seed,
@@ -208,12 +277,12 @@ async def run_scenario_async(
 
 
 def run_scenario(
-    name_or_scenario: str | Scenario,
+    name_or_scenario: str | Path | Scenario,
     seed: int | None = 1,
     record: Path | str | None = None,
     ecu_config: EcuConfig | None = None,
     **bench_kwargs: Any,
 ) -> ScenarioResult:
     """Run a scenario to completion in simulated time (synchronous entry point)."""
-    scenario = get(name_or_scenario) if isinstance(name_or_scenario, str) else name_or_scenario
+    scenario = name_or_scenario if isinstance(name_or_scenario, Scenario) else get(name_or_scenario)
     return run_in_sim_time(lambda: run_scenario_async(scenario, seed, record, ecu_config, **bench_kwargs))

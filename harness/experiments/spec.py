@@ -25,12 +25,71 @@ FIG14_SPEC = StepSpec(overshoot_pct=5.0, settling_s=0.3, steady_state_error_pct=
 AUTOFIND_TIMEOUT_S = 10.0  # a start-up find that has not ended by then is a bench error
 
 
+DEMAND_MODES = ("position", "open_loop", "standby")
+
+
 @dataclass(frozen=True)
 class Step:
-    """At ``t_s`` the demand becomes ``demand_pct``."""
+    """At ``t_s`` the demand becomes ``demand_pct`` (``mode`` "position"), an open-loop ``duty_pct``
+    ("open_loop") or standby.  A position step is judged by ``spec`` (None: the scenario's), unless
+    ``judged`` is false (a step taken while a fault is active, say)."""
 
     t_s: float
     demand_pct: float
+    mode: str = "position"
+    duty_pct: float = 50.0
+    judged: bool = True
+    spec: StepSpec | None = None
+
+
+@dataclass(frozen=True)
+class FaultEvent:
+    """At ``t_s`` a HIL_FaultInject request: ``fault`` (a Fault_Id), its ``action`` (Fault_Action),
+    ``mode`` (Fault_Mode), parameter and duration (0: until cleared)."""
+
+    t_s: float
+    fault: int
+    action: int = 1  # INJECT
+    mode: int = 0  # VALUE
+    param: float = 0.0
+    duration_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class RequestEvent:
+    """At ``t_s`` a Demand_Request in the next WG_Demand (1 AUTOFIND, 2 CLEAR_DTC, 3 RESET_STATS)."""
+
+    t_s: float
+    request: int
+
+
+@dataclass(frozen=True)
+class DtcBound:
+    """The DTC ``dtc`` (a Dtc_Index) is confirmed (ECU_Dtc, confirmedDTC set) ``lo`` to ``hi`` seconds after
+    the first HIL_FaultInject at or after scenario time ``after_s``; ``hi`` inf with ``lo`` inf: never."""
+
+    dtc: int
+    after_s: float
+    lo: float = 0.0
+    hi: float = math.inf
+
+    @property
+    def name(self) -> str:
+        from dbc.values import DtcIndex
+
+        return f"dtc_{DtcIndex(self.dtc).name.lower()}_s"
+
+
+@dataclass(frozen=True)
+class SafeStateBound:
+    """The ECU's reaction (a :class:`ecu.monitors.Reaction` value) is on the bus within ``hi`` seconds after
+    the first HIL_FaultInject at or after ``after_s``; ``open_hi``: the valve truly >= 95 % open (HIL_Truth)
+    within this many seconds of the same instant (inf: not judged)."""
+
+    reaction: int
+    after_s: float
+    hi: float
+    open_hi: float = math.inf
 
 
 @dataclass(frozen=True)
@@ -116,15 +175,39 @@ class Scenario:
     figures: tuple[FigureBound, ...] = ()  # bounds on the judge's figures
     judge: Callable[[ScenarioResult], Mapping[str, float]] | None = None  # the figures of a finished run
     reference: str | None = None  # a scenario run after this one on the same unit, for the judge (ripple dB)
+    faults: tuple[FaultEvent, ...] = ()  # HIL_FaultInject requests, times as the steps'
+    requests: tuple[RequestEvent, ...] = ()  # Demand_Request AUTOFIND / CLEAR_DTC / RESET_STATS
+    dtc_bounds: tuple[DtcBound, ...] = ()  # DTCs confirmed within bounds
+    safe_bounds: tuple[SafeStateBound, ...] = ()  # safe state (and the valve open) within bounds
+    seed: int | None = None  # the unit a run draws when none is given (None: the caller's default)
+    unit_file: str | None = None  # a unit file the bench runs (instead of the seed's unit)
+    calibration_file: str | None = None  # a calibration file the ECU starts from
+    source: str = ""  # the scenario file it was read from
+
+    @property
+    def fault_injection(self) -> bool:
+        """Whether the emulator must accept fault requests."""
+        return bool(self.faults) or bool(self.bench.get("fault_injection", False))
+
+    def bound_rows(self) -> set[str]:
+        """The names of the rows of the DTC and safe-state bounds."""
+        rows = {b.name for b in self.dtc_bounds}
+        for b in self.safe_bounds:
+            rows.add("safe_state_s")
+            if math.isfinite(b.open_hi):
+                rows.add("valve_open_s")
+        return rows
 
     def __post_init__(self) -> None:
-        if self.spec is None and not self.figures:
+        judged_steps = any(s.spec is not None for s in self.steps)
+        if self.spec is None and not self.figures and not judged_steps and not self.bound_rows():
             raise ConfigError(f"scenario {self.name}: no spec (neither a step spec nor figure bounds): it cannot fail")
         if self.figures and self.judge is None:
             raise ConfigError(f"scenario {self.name}: figure bounds need a judge that computes the figures")
-        rows = {f.name for f in self.figures} | (
-            {name for name, *_ in self.spec.limits(_NO_METRICS)} if self.spec is not None else set()
-        )
+        specs = [self.spec, *(s.spec for s in self.steps)]
+        rows = {f.name for f in self.figures} | self.bound_rows()
+        for spec in specs:
+            rows |= {name for name, *_ in spec.limits(_NO_METRICS)} if spec is not None else set()
         for x in self.xfail:
             if x.figure not in rows:
                 raise ConfigError(f"scenario {self.name}: expected failure of {x.figure!r}, which its spec lacks")
@@ -136,6 +219,13 @@ class Scenario:
             raise ConfigError(f"scenario {self.name}: steps must be in increasing time")
         if self.duration_s <= self.steps[-1].t_s:
             raise ConfigError(f"scenario {self.name}: duration must extend past the last step")
+        for s in self.steps:
+            if s.mode not in DEMAND_MODES:
+                raise ConfigError(f"scenario {self.name}: demand mode {s.mode!r} is not one of {DEMAND_MODES}")
+        times = [e.t_s for e in self.faults] + [e.t_s for e in self.requests] + [e.t_s for e in self.engine_steps]
+        late = [t for t in times if not 0 <= t < self.duration_s]
+        if late:
+            raise ConfigError(f"scenario {self.name}: an event at {late[0]:g} s lies outside 0 .. duration")
 
 
 _NO_METRICS = StepMetrics(0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)

@@ -62,6 +62,8 @@ class RealtimeBench:
         start_s: float = 0.2,
         ready_timeout_s: float = 30.0,
         codec: Codec | None = None,
+        unit: Path | str | None = None,
+        calibration: Path | str | None = None,
     ) -> None:
         if nodes not in NODES:
             raise ConfigError(f"nodes must be one of {', '.join(NODES)}, got {nodes!r}")
@@ -74,6 +76,8 @@ class RealtimeBench:
         self.start_s = start_s
         self.ready_timeout_s = ready_timeout_s
         self.codec = codec or default_codec()
+        self.unit = unit  # a unit file for the emulator (and the ECU's EOL sheet); None: the seed's unit
+        self.calibration = calibration  # a calibration file the ECU starts from; None: its own
         self.recorder = Recorder(record, keep=True)
         self.clock = RealtimeClock(0.0, 0.0)
         self.nodes: dict[str, Node] = {}
@@ -93,8 +97,8 @@ class RealtimeBench:
                 await self._start_processes()
             elif self.nodes_mode == "local":
                 for build in (
-                    build_emulator(self.seed, self.actuator, self.fault_injection),
-                    build_ecu(self.seed, self.actuator),
+                    build_emulator(self.seed, self.actuator, self.fault_injection, unit=self.unit),
+                    build_ecu(self.seed, self.actuator, unit=self.unit, calibration=self.calibration),
                 ):
                     node = build(self.clock, self._open())
                     self.nodes[node.name] = node
@@ -133,8 +137,10 @@ class RealtimeBench:
         common = ["--bus", self.bus_spec] if self.bus_spec else []
         common += ["--allow-lan-multicast"] * self.allow_lan_multicast
         common += ["--actuator", self.actuator] + (["--seed", str(self.seed)] if self.seed is not None else [])
+        common += ["--unit", str(self.unit)] if self.unit is not None else []
         emulator = wgbench_argv("emulator", *common, *(["--fault-injection"] * self.fault_injection))
-        children = [Child("emulator", emulator), Child("ecu", wgbench_argv("ecu", *common))]
+        ecu = wgbench_argv("ecu", *common, *(["--calibration", str(self.calibration)] if self.calibration else []))
+        children = [Child("emulator", emulator), Child("ecu", ecu)]
         self._supervisor = Supervisor(children, echo=False)
         await self._supervisor.__aenter__()
 
