@@ -11,20 +11,25 @@ injects faults.  The steps, figures and bounds are judged on the frames the
 vehicle side received (HIL_Truth, HIL_TruthAux, ECU_Dtc, WG_Command), exactly as
 in simulated time; the truth about the unit itself (its stop voltages, for the
 auto-find's figures) is known only where the unit is (``nodes`` not
-``"external"``).  Timing is the host's: bounds in real time hold as long as the
+``"external"``).  The vehicle side stamps the frames it sends with its own clock and the
+frames it receives carry the bus's timestamps (the epoch, as python-can's interfaces stamp them): the
+judged trace puts them all on the bench's clock.  Timing is the host's: bounds in real time hold as long as the
 host keeps its deadlines (docs/realtime.md).
 """
 
 from __future__ import annotations
 
 import tempfile
+import time
 from pathlib import Path
 
 from dbc.errors import ConfigError
 from emulator.unit import draw_unit
+from harness.analysis.trace import Trace
 from harness.experiments.scenarios import evaluate, get, play, scenario_config
 from harness.experiments.spec import Scenario, ScenarioResult
 from harness.nodes import params
+from harness.nodes.vehicle import VehicleStep
 from harness.realtime.bench import RealtimeBench
 from harness.runtime.rtclock import run_realtime as run_on_wall_clock
 
@@ -68,10 +73,12 @@ async def run_realtime_async(
             calibration=calibration,
         ) as bench:
             bench.engine(scenario.engine_rpm, scenario.throttle_pct)
-            frames = bench.recorder.frames
-            t0 = frames[-1][0] if frames else 0.0  # the trace's clock (the bus's timestamps) at the start
+            t0 = bench.now
+            offset = time.time() - t0  # received frames carry the bus's (epoch) timestamps, sent ones the bench's
             await play(bench, scenario, absolute=True)
-            trace = bench.trace
+            own = {bench.codec.frame_id(name) for name in VehicleStep.tx}
+            frames = [(t if fid in own else t - offset, fid, data) for t, fid, data in bench.recorder.frames]
+            trace = Trace(bench.codec, sorted(frames, key=lambda f: f[0]))
     unit = None
     if nodes != "external":
         unit = params.load_unit(scenario.unit_file)[0] if scenario.unit_file else draw_unit(seed)

@@ -302,7 +302,8 @@ def _build(r: TomlReader, data: dict[str, Any], path: Path) -> Scenario:
         return Scenario(**fields)
     except ConfigError as err:  # the scenario's own checks: steps in order, a spec that can fail, ...
         message = str(err).split(": ", 1)[-1]
-        key = "demand" if "step" in message else "spec" if "spec" in message else "duration_s"
+        words = (("expected failure", "xfail"), ("duration", "duration_s"), ("step", "demand"), ("judge", "figures"))
+        key = next((k for word, k in words if word in message), "spec")
         raise r.fail(key, message) from None
 
 

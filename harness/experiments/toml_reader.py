@@ -71,6 +71,7 @@ class Locator:
                 path.append(names[-1])
                 if header.group(1) == "[[":
                     index = counts[tuple(path)] = counts.get(tuple(path), -1) + 1
+                    self.lines.setdefault(tuple(path), number)  # the array: its first table
                     path.append(index)
                 prefix = tuple(path)
                 self.lines.setdefault(prefix, number)
