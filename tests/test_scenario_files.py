@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -283,3 +284,8 @@ def test_a_users_file_across_processes_fails_on_its_dtc_bound(loopback_multicast
     assert dtc["verdict"] == "FAIL" and 0.005 < dtc["value"] < 0.5
     assert rows["safe_state_s"]["value"] is not None and rows["safe_state_s"]["value"] < 0.5
     assert len(doc["steps"]) == 2 and log.stat().st_size > 0
+
+
+def test_the_readme_example_is_the_users_file() -> None:
+    blocks = re.findall(r"```toml\n(.*?)```", (ROOT / "README.md").read_text(), flags=re.S)
+    assert blocks == [USER.read_text()]
