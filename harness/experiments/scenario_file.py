@@ -37,10 +37,9 @@ A file says everything a :class:`~harness.experiments.spec.Scenario` is::
 plus ``[[requests]]`` (AUTOFIND, CLEAR_DTC, RESET_STATS at ``t_s``), ``judge`` (a name in
 :data:`~harness.experiments.figures.JUDGES`) with its ``[[figures]]`` bounds, ``reference`` (a scenario
 run after this one on the same unit), ``[ecu]`` (fields of :class:`~ecu.app.EcuConfig`) and
-``[[xfail]]`` (rows known to fail), and for a row of the fault matrix ``[fault_case]``
-(:func:`harness.experiments.faultcase.case_of`).  Every key is checked; an error is one line,
+``[[xfail]]`` (rows known to fail).  Every key is checked; an error is one line,
 ``FILE:LINE: KEY: what is wrong``.  :mod:`tomllib` gives no positions, so the line is found by
-reading the text for the key's table and assignment (:class:`~harness.experiments.toml_reader.Locator`).
+reading the text for the key's table and assignment (:class:`Locator`).
 """
 
 from __future__ import annotations
