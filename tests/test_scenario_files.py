@@ -33,36 +33,12 @@ USER = ROOT / "tests" / "data" / "scenarios" / "steps-sensor-short.toml"
 def test_every_shipped_file_is_a_catalogue_scenario() -> None:
     files = shipped_files()
     assert [p.stem for p in files] == list(SCENARIOS)
-    assert len(files) == 25 + 17  # the catalogue's figures and the fault matrix's rows
+    assert len(files) == 25
     for path in files:
         scenario = load(path)
         assert scenario.name == path.stem and scenario.source == str(path)
         assert get(scenario.name) == scenario
     assert (ROOT / "scenarios").resolve() == files[0].parent.resolve()  # the repository's scenarios/ link
-
-
-def test_the_fault_matrix_rows_are_files() -> None:
-    """`wgbench faults` runs the rows of the files with a [fault_case], in their order; `wgbench run` runs
-    one alone and judges it as the matrix does."""
-    from ecu.diagnostics import DtcId
-    from emulator.faults import FaultId, FaultMode
-    from harness.experiments.faultmatrix import CASES, FEEDBACK_S, case_of
-
-    assert len(CASES) == 17 and CASES[0].name == "sensor open circuit"
-    drift = case_of(get("fault-sensor-drift-8-v-s"))
-    assert (drift.fault, drift.param, drift.expected, drift.bound_from) == (
-        FaultId.SENSOR_DRIFT,
-        8.0,
-        DtcId.SENSOR_RANGE_HIGH,
-        "out_of_range",
-    )
-    frozen = case_of(get("fault-counter-frozen"))
-    assert frozen.mode is FaultMode.FREEZE and frozen.bound_s == FEEDBACK_S and frozen.family == "comms"
-    assert case_of(get("fault-vacuum-leak")).run_s == 5.0 and case_of(get("fault-valve-jammed")).step_to_pct == 25.0
-    result = run_scenario("fault-sensor-stuck-in-range")
-    assert result.passed and {c.name for c in result.figures} >= {"within_bound", "not_before_debounce", "safe_state"}
-    with pytest.raises(ConfigError, match="not a fault matrix row"):
-        case_of(get("fig14"))
 
 
 def test_the_catalogue_files_say_what_the_python_catalogue_said() -> None:
@@ -193,7 +169,7 @@ ERRORS = [
     ("top", 'unit = "no-such-unit.toml"\n', "{f}:1: unit: no such file"),
     ("top", 'end_stops = "learned"\n', "{f}:1: end_stops: 'learned' is not one of eol, nominal, autofind, config"),
     ("top", 'judge = "landing"\nfigures = [{ name = "ripple_pct" }]\n', "{f}:2: figures[0].name: 'ripple_pct' is not"),
-    ("top", 'judge = "ripple"\n', "{f}:1: judge: 'ripple' is not one of autofind, fault_matrix, hold, landing"),
+    ("top", 'judge = "ripple"\n', "{f}:1: judge: 'ripple' is not one of autofind, hold, landing, pulsation"),
     ("end", "[controller_params]\nlamda = 0.8\n", "{f}:44: controller_params.lamda: unknown key"),
     ("end", "[[dtc]]\ndtc = 'VACUUM_LOW'\n", "{f}:43: dtc[1].within_s: missing (required)"),
     (
@@ -268,7 +244,7 @@ k = [
 def test_scenarios_lists_the_shipped_files(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["scenarios"]) == 0
     out = capsys.readouterr().out
-    assert out.splitlines()[0].startswith("fault-counter-frozen ") and "\nfig14 " in out
+    assert out.splitlines()[0].startswith("fig11 ") and "fig14 " in out
     assert f"scenario files: {shipped_files()[0].parent}" in out
 
 

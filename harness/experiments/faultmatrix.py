@@ -1,11 +1,5 @@
 """The fault matrix: every fault injected once in simulated time, detection and safe state judged.
 
-The rows are scenario files (``scenarios/fault-*.toml``) with a ``[fault_case]`` table: the DTC
-expected, the reaction, the name of the bounds that judge it (:data:`BOUNDS`, computed in
-:mod:`harness.experiments.faultcase` from the ECU's diagnostic limits) and what they count from;
-:data:`CASES` lists them in their ``row`` order.
-``wgbench faults`` runs them all, ``wgbench run fault-...`` one alone (judged the same way).
-
 Each case: the bench holds 60 %, the fault is requested over the bus
 (HIL_FaultInject) at 0.5 s, for stuck/jammed faults the demand then steps so
 the fault can show, and the trace is read for
@@ -36,72 +30,303 @@ earliest when the next one is due, 2 ms).
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
+import numpy as np
+
 from ecu.app import EcuConfig
-from harness.experiments.catalogue import CATALOGUE
-from harness.experiments.faultcase import (
-    ACTUATOR_FLAG_MIN_S,
-    ACTUATOR_FLAG_S,
-    BOUNDS,
-    ELECTRIC_TRAVEL_S,
-    ELECTRICAL_MIN_S,
-    ELECTRICAL_S,
-    ENGINE_MIN_S,
-    ENGINE_S,
-    FEEDBACK_MIN_S,
-    FEEDBACK_S,
-    LIMITS,
-    PERIOD_S,
-    PLAUSIBILITY_MIN_S,
-    PLAUSIBILITY_S,
-    RUN_AFTER_S,
-    SPRING_RETURN_S,
-    T_INJECT_S,
-    VACUUM_PLAUSIBILITY_MIN_S,
-    VACUUM_PLAUSIBILITY_S,
-    FaultCase,
-    FaultResult,
-    case_of,
-    judge,
-)
+from ecu.diagnostics import DiagnosticLimits, DtcId
+from ecu.monitors import Reaction
+from emulator.faults import FaultId, FaultMode
+from harness.analysis.trace import Trace
 from harness.sim import SimBench, run_in_sim_time
 
-__all__ = [
-    "ACTUATOR_FLAG_MIN_S",
-    "ACTUATOR_FLAG_S",
-    "BOUNDS",
-    "CASES",
-    "ELECTRICAL_MIN_S",
-    "ELECTRICAL_S",
-    "ELECTRIC_TRAVEL_S",
-    "ENGINE_MIN_S",
-    "ENGINE_S",
-    "FEEDBACK_MIN_S",
-    "FEEDBACK_S",
-    "LIMITS",
-    "PERIOD_S",
-    "PLAUSIBILITY_MIN_S",
-    "PLAUSIBILITY_S",
-    "RUN_AFTER_S",
-    "SPRING_RETURN_S",
-    "T_INJECT_S",
-    "VACUUM_PLAUSIBILITY_MIN_S",
-    "VACUUM_PLAUSIBILITY_S",
-    "FaultCase",
-    "FaultResult",
-    "case_of",
-    "judge",
-    "print_matrix",
-    "run_case",
-    "run_case_async",
-]
+T_INJECT_S = 0.5
+RUN_AFTER_S = 2.0
+PERIOD_S = 0.001
+LIMITS = DiagnosticLimits()
+ELECTRIC_TRAVEL_S = 0.5  # full stroke at the safe duty, dead time included (measured: ~0.3 s)
+SPRING_RETURN_S = 1.5  # de-energised: the return spring and the exhaust open it
+TEN_PERIODS_S = 10 * PERIOD_S
+ELECTRICAL_S = LIMITS.sensor_debounce * PERIOD_S + TEN_PERIODS_S
+FEEDBACK_S = LIMITS.feedback_timeout_s + 3 * PERIOD_S  # WG_Feedback: 1 ms frames
+ENGINE_S = LIMITS.engine_timeout_s + 3 * 0.010  # ENG_Status: 10 ms frames
+ACTUATOR_FLAG_S = 10 * PERIOD_S + TEN_PERIODS_S  # driver flags are debounced 10 samples
+PLAUSIBILITY_S = LIMITS.plausibility_samples * PERIOD_S + TEN_PERIODS_S
+VACUUM_PLAUSIBILITY_S = LIMITS.plausibility_samples_vacuum * PERIOD_S + TEN_PERIODS_S
+# lower bounds: a monitor confirms on its n-th sample, not before; the first may fall up to a period
+# after the injection, so n - 1 periods (a debounce of 10 samples: at least 9 ms)
+ELECTRICAL_MIN_S = (LIMITS.sensor_debounce - 1) * PERIOD_S
+FEEDBACK_MIN_S = 2 * PERIOD_S  # a missing or broken WG_Feedback is seen at the earliest when the next is due
+ENGINE_MIN_S = LIMITS.engine_timeout_s - 0.010  # the timeout, less one ENG_Status period
+ACTUATOR_FLAG_MIN_S = 9 * PERIOD_S  # driver flags are debounced 10 samples
+PLAUSIBILITY_MIN_S = (LIMITS.plausibility_samples - 1) * PERIOD_S
+VACUUM_PLAUSIBILITY_MIN_S = (LIMITS.plausibility_samples_vacuum - 1) * PERIOD_S - 0.010  # start: one status period
 
-# the rows, from the shipped scenario files that carry a [fault_case] (`wgbench run fault-...` runs one alone)
-CASES: tuple[FaultCase, ...] = tuple(
-    case_of(s) for s in sorted((s for s in CATALOGUE if s.fault_case), key=lambda s: s.fault_case["row"])
+
+@dataclass(frozen=True)
+class FaultCase:
+    """One row of the matrix."""
+
+    name: str
+    fault: FaultId
+    family: str  # electrical | mechanical | comms
+    expected: DtcId | None
+    reaction: Reaction
+    mode: FaultMode = FaultMode.VALUE
+    param: float = 0.0
+    bound_s: float = ELECTRICAL_S
+    step_to_pct: float | None = None  # demand after the injection, so that a stuck valve shows
+    can_open: bool = True  # whether the valve can physically still open
+    actuator: str = "electric"
+    # the bound counts from: the injection; the voltage leaving 0.2..4.8 V (a drift); the ECU's tracking
+    # error first exceeding its plausibility limit (a fault that develops, like a leaking vacuum tank)
+    bound_from: str = "inject"
+    run_s: float = RUN_AFTER_S  # how long the bench runs after the injection
+    min_s: float = ELECTRICAL_MIN_S  # and not before this: a debounce that is cut short fails too
+
+
+CASES: tuple[FaultCase, ...] = (
+    FaultCase("sensor open circuit", FaultId.SENSOR_OPEN, "electrical", DtcId.SENSOR_RANGE_LOW, Reaction.DRIVE_OPEN),
+    FaultCase(
+        "sensor short to ground", FaultId.SENSOR_SHORT_GND, "electrical", DtcId.SENSOR_RANGE_LOW, Reaction.DRIVE_OPEN
+    ),
+    FaultCase(
+        "sensor short to supply",
+        FaultId.SENSOR_SHORT_SUPPLY,
+        "electrical",
+        DtcId.SENSOR_RANGE_HIGH,
+        Reaction.DRIVE_OPEN,
+    ),
+    FaultCase(
+        "sensor drift 8 V/s",
+        FaultId.SENSOR_DRIFT,
+        "electrical",
+        DtcId.SENSOR_RANGE_HIGH,
+        Reaction.DRIVE_OPEN,
+        param=8.0,
+        bound_from="out_of_range",
+    ),
+    FaultCase(
+        "sensor stuck in range",
+        FaultId.SENSOR_STUCK,
+        "mechanical",
+        DtcId.POSITION_PLAUSIBILITY,
+        Reaction.DEENERGISE,
+        mode=FaultMode.FREEZE,
+        step_to_pct=25.0,
+        bound_s=PLAUSIBILITY_S,
+        min_s=PLAUSIBILITY_MIN_S,
+    ),
+    FaultCase(
+        "valve jammed",
+        FaultId.VALVE_JAMMED,
+        "mechanical",
+        DtcId.POSITION_PLAUSIBILITY,
+        Reaction.DEENERGISE,
+        step_to_pct=25.0,
+        can_open=False,
+        bound_s=PLAUSIBILITY_S,
+        min_s=PLAUSIBILITY_MIN_S,
+    ),
+    FaultCase(
+        "motor open circuit",
+        FaultId.MOTOR_OPEN,
+        "mechanical",
+        DtcId.ACTUATOR_FAULT,
+        Reaction.DEENERGISE,
+        bound_s=ACTUATOR_FLAG_S,
+        min_s=ACTUATOR_FLAG_MIN_S,
+    ),
+    FaultCase(
+        "over-temperature",
+        FaultId.OVER_TEMPERATURE,
+        "mechanical",
+        DtcId.ACTUATOR_OVERTEMP,
+        Reaction.DEENERGISE,
+        bound_s=ACTUATOR_FLAG_S,
+        min_s=ACTUATOR_FLAG_MIN_S,
+    ),
+    FaultCase(
+        "feedback lost",
+        FaultId.FEEDBACK_DROP,
+        "comms",
+        DtcId.FEEDBACK_TIMEOUT,
+        Reaction.DRIVE_OPEN,
+        param=1.0,
+        bound_s=FEEDBACK_S,
+        min_s=FEEDBACK_MIN_S,
+    ),
+    FaultCase(
+        "feedback replayed",
+        FaultId.FEEDBACK_REPEAT,
+        "comms",
+        DtcId.FEEDBACK_E2E,
+        Reaction.DRIVE_OPEN,
+        bound_s=FEEDBACK_S,
+        min_s=FEEDBACK_MIN_S,
+    ),
+    FaultCase(
+        "counter frozen",
+        FaultId.COUNTER_FROZEN,
+        "comms",
+        DtcId.FEEDBACK_E2E,
+        Reaction.DRIVE_OPEN,
+        mode=FaultMode.FREEZE,
+        bound_s=FEEDBACK_S,
+        min_s=FEEDBACK_MIN_S,
+    ),
+    FaultCase(
+        "CRC corrupted",
+        FaultId.CRC_CORRUPT,
+        "comms",
+        DtcId.FEEDBACK_E2E,
+        Reaction.DRIVE_OPEN,
+        mode=FaultMode.RANDOM,
+        bound_s=FEEDBACK_S,
+        min_s=FEEDBACK_MIN_S,
+    ),
+    FaultCase(
+        "wrong length",
+        FaultId.WRONG_LENGTH,
+        "comms",
+        DtcId.FEEDBACK_E2E,
+        Reaction.DRIVE_OPEN,
+        param=4.0,
+        bound_s=FEEDBACK_S,
+        min_s=FEEDBACK_MIN_S,
+    ),
+    FaultCase(
+        "engine speed lost",
+        FaultId.ENGINE_SPEED_LOST,
+        "comms",
+        DtcId.ENGINE_SPEED_LOST,
+        Reaction.NONE,
+        bound_s=ENGINE_S,
+        min_s=ENGINE_MIN_S,
+    ),
+    # vacuum wastegate: the valve closes by its spring when vacuum is missing, so a lost vacuum can only be
+    # answered by the engine (boost-limit request); an EPC stuck venting holds the valve closed likewise
+    FaultCase(
+        "vacuum leak",
+        FaultId.VACUUM_LEAK,
+        "mechanical",
+        DtcId.VACUUM_LOW,
+        Reaction.BOOST_LIMIT,
+        param=300.0,
+        step_to_pct=20.0,
+        can_open=False,
+        actuator="vacuum",
+        bound_s=VACUUM_PLAUSIBILITY_S,
+        min_s=VACUUM_PLAUSIBILITY_MIN_S,
+        bound_from="tracking",
+        run_s=5.0,
+    ),
+    # without a pressure sensor an EPC stuck venting looks exactly like a lost vacuum
+    FaultCase(
+        "EPC stuck venting",
+        FaultId.EPC_STUCK,
+        "mechanical",
+        DtcId.VACUUM_LOW,
+        Reaction.BOOST_LIMIT,
+        param=100.0,
+        step_to_pct=20.0,
+        can_open=False,
+        actuator="vacuum",
+        bound_s=VACUUM_PLAUSIBILITY_S,
+        min_s=VACUUM_PLAUSIBILITY_MIN_S,
+        bound_from="tracking",
+        run_s=5.0,
+    ),
+    FaultCase(
+        "vacuum sensor open circuit",
+        FaultId.SENSOR_OPEN,
+        "electrical",
+        DtcId.SENSOR_RANGE_LOW,
+        Reaction.DRIVE_OPEN,
+        actuator="vacuum",
+    ),
 )
+
+
+@dataclass
+class FaultResult:
+    """What the trace showed for one case."""
+
+    case: FaultCase
+    injected_s: float
+    detected_s: float
+    safe_s: float
+    open_s: float
+    checks: dict[str, bool]
+    latency_s: float = math.nan  # what the bound judges: from its start to the DTC (or the safe state)
+
+    @property
+    def passed(self) -> bool:
+        return all(self.checks.values())
+
+
+def _first(t: np.ndarray, mask: np.ndarray, after: float) -> float:
+    idx = np.nonzero(mask & (t >= after))[0]
+    return float(t[idx[0]]) if idx.size else math.inf
+
+
+def judge(case: FaultCase, trace: Trace, safe_duty_pct: float) -> FaultResult:
+    """Read detection, safe state and valve position off a finished run."""
+    t_inj, _ = trace.signal("Fault_Id")
+    injected = float(t_inj[0]) if t_inj.size else math.inf
+    detected = math.inf
+    t_dtc, dtcs = trace.message("ECU_Dtc")
+    if case.expected is not None:
+        mask = (dtcs["Dtc_Index"] == int(case.expected)) & (dtcs["Dtc_Confirmed"] == 1)
+        detected = _first(t_dtc, mask, injected)
+    # the reaction follows a confirmed DTC (whichever confirms first): a command that merely looks like
+    # the safe state before that (a vacuum PI saturating at 0 % on an opening step) is control, not safety
+    reacted = _first(t_dtc, dtcs["Dtc_Confirmed"] == 1, injected)
+    safe = math.inf
+    if case.reaction is Reaction.DEENERGISE:
+        t, v = trace.signal("Command_Mode")
+        safe = _first(t, v == 0, reacted)
+    elif case.reaction is Reaction.DRIVE_OPEN:
+        t, values = trace.message("WG_Command")
+        safe = _first(
+            t, (values["Command_Mode"] == 1) & (np.abs(values["Command_Duty"] - safe_duty_pct) < 0.01), reacted
+        )
+    elif case.reaction is Reaction.BOOST_LIMIT:
+        t, v = trace.signal("Status_BoostLimitRequest")
+        safe = _first(t, v == 1, reacted)
+    t, pos = trace.signal("Truth_Position")
+    opened = _first(t, pos <= 5.0, injected)
+    start = injected
+    if case.bound_from == "out_of_range":
+        t_v, volts = trace.signal("Feedback_SensorVoltage")
+        start = _first(t_v, (volts < LIMITS.sensor_low_v) | (volts > LIMITS.sensor_high_v), injected)
+    elif case.bound_from == "tracking":
+        # the vacuum monitor counts while the tracking error exceeds its limit at full vacuum (duty <= 5 %);
+        # read off ECU_Status (10 ms), so the start is known to one status period, which the bound allows
+        t_s, status = trace.message("ECU_Status")
+        t_d, dem = trace.signal("Demand_Position")
+        demand = dem[np.clip(np.searchsorted(t_d, t_s, side="right") - 1, 0, dem.size - 1)]
+        failing = (np.abs(demand - status["Status_Position"]) > LIMITS.plausibility_error_pct) & (
+            status["Status_Duty"] <= 5.0
+        )
+        start = _first(t_s, failing, injected) - 0.010
+    checks: dict[str, bool] = {"detected": case.expected is None or math.isfinite(detected)}
+    latency = math.nan
+    if case.expected is not None:
+        # comms faults are judged on the safe state (when there is one), the others on the confirmed DTC;
+        # one frame period of slack: the request reaches the emulator half a period after the HIL sent it
+        ref = safe if case.family == "comms" and case.reaction is not Reaction.NONE else detected
+        latency = ref - start
+        checks["within bound"] = latency <= case.bound_s + PERIOD_S
+        checks["not before debounce"] = latency >= case.min_s - 1e-6  # 1 us: the times are sums of periods
+    if case.reaction in (Reaction.DRIVE_OPEN, Reaction.DEENERGISE):
+        checks["safe state"] = math.isfinite(safe)
+        if case.can_open:
+            limit = ELECTRIC_TRAVEL_S if case.reaction is Reaction.DRIVE_OPEN else SPRING_RETURN_S
+            checks["valve open"] = opened - safe <= limit
+    return FaultResult(case, injected, detected, safe, opened, checks, latency)
 
 
 async def run_case_async(

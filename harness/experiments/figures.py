@@ -116,25 +116,12 @@ def _hold_figures(result: ScenarioResult) -> dict[str, float]:
     return {"hold_deviation_pct": float(np.max(np.abs(y - 50.0))) if y.size else math.nan}
 
 
-def _fault_matrix_figures(result: ScenarioResult) -> dict[str, float]:
-    """A fault matrix row's checks (1: met), as ``wgbench faults`` judges them, and the latency they bound."""
-    from ecu.app import SAFE_OPEN_DUTY_PCT
-    from harness.experiments.faultcase import case_of, judge
-
-    case = case_of(result.scenario)
-    found = judge(case, result.trace, SAFE_OPEN_DUTY_PCT[case.actuator])
-    out = {name.replace(" ", "_"): float(ok) for name, ok in found.checks.items()}
-    out["latency_s"] = found.latency_s
-    return out
-
-
 # --- the judges a scenario file names (``judge = "autofind"``) ------------------------------
 JUDGES: dict[str, Callable[[ScenarioResult], Mapping[str, float]]] = {
     "autofind": _autofind_figures,  # stop_closed_error_pct, stop_open_error_pct, learning_time_s, ...
     "landing": _landing_figures,  # impact_speed_pct_s, landing_pwm_min/max_pct, landing_time_s, seal_force_n, sealed
     "pulsation": _pulsation_figures,  # ripple_pct, filter_flag; with a reference: ripple_off_pct, ripple_reduction_db
     "hold": _hold_figures,  # hold_deviation_pct
-    "fault_matrix": _fault_matrix_figures,  # a [fault_case] row's checks: detected, within_bound, ...
 }
 JUDGE_FIGURES: dict[str, tuple[str, ...]] = {
     "autofind": ("stop_closed_error_pct", "stop_open_error_pct", "learning_time_s", "steps_start_after_find_s"),
@@ -148,7 +135,6 @@ JUDGE_FIGURES: dict[str, tuple[str, ...]] = {
     ),
     "pulsation": ("ripple_pct", "filter_flag", "ripple_off_pct", "ripple_reduction_db"),
     "hold": ("hold_deviation_pct",),
-    "fault_matrix": ("detected", "within_bound", "not_before_debounce", "safe_state", "valve_open", "latency_s"),
 }
 
 

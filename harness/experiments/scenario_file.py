@@ -59,9 +59,6 @@ from ecu.registry import CONTROLLER_PARAMS, DEFAULT_CONTROLLER
 from harness.analysis.metrics import StepSpec
 from harness.experiments.figures import JUDGE_FIGURES, JUDGES
 from harness.experiments.spec import (
-    FAULT_BOUND_FROM,
-    FAULT_BOUNDS,
-    FAULT_FAMILIES,
     DtcBound,
     EngineStep,
     FaultEvent,
@@ -82,7 +79,7 @@ __all__ = ["load", "shipped_files"]
 _TOP_KEYS = {
     "name", "description", "paper_figure", "actuator", "controller", "controller_params", "seed", "unit",
     "calibration", "end_stops", "start_pct", "fault_injection", "duration_s", "engine", "spec", "demand",
-    "requests", "faults", "dtc", "safe_state", "judge", "figures", "reference", "ecu", "xfail", "fault_case",
+    "requests", "faults", "dtc", "safe_state", "judge", "figures", "reference", "ecu", "xfail",
 }  # fmt: skip
 
 
@@ -220,25 +217,6 @@ def _xfails(r: TomlReader, data: dict[str, Any]) -> tuple[XFail, ...]:
     return tuple(out)
 
 
-def _fault_case(r: TomlReader, data: dict[str, Any]) -> dict[str, Any]:
-    """A fault matrix row: checked here, made a :class:`~harness.experiments.faultmatrix.FaultCase` there."""
-    if "fault_case" not in data:
-        return {}
-    t, w = r.table(data, "fault_case"), "fault_case."
-    r.only(t, w, ("row", "name", "family", "dtc", "reaction", "bounds", "bound_from", "can_open"))
-    dtc = t.get("dtc", False)
-    return {
-        "row": int(r.number(t, "row", w, 1, 1000)),
-        "name": r.text(t, "name", w),
-        "family": r.choice(t, "family", w, FAULT_FAMILIES),
-        "dtc": None if dtc is False else int(r.choice(t, "dtc", w, DtcIndex)),
-        "reaction": int(r.choice(t, "reaction", w, Reaction)),
-        "bounds": r.choice(t, "bounds", w, FAULT_BOUNDS),
-        "bound_from": r.choice(t, "bound_from", w, FAULT_BOUND_FROM, "inject"),
-        "can_open": r.flag(t, "can_open", w, True),
-    }
-
-
 def _file(r: TomlReader, data: dict[str, Any], key: str, base: Path) -> str | None:
     if key not in data:
         return None
@@ -319,7 +297,6 @@ def _build(r: TomlReader, data: dict[str, Any], path: Path) -> Scenario:
         unit_file=unit_file,
         calibration_file=calibration_file,
         source=str(path),
-        fault_case=_fault_case(r, data),
     )
     try:
         return Scenario(**fields)

@@ -26,11 +26,6 @@ AUTOFIND_TIMEOUT_S = 10.0  # a start-up find that has not ended by then is a ben
 
 
 DEMAND_MODES = ("position", "open_loop", "standby")
-# a fault matrix row's bounds, by name (their values: harness.experiments.faultmatrix.BOUNDS), and what they
-# count from
-FAULT_BOUNDS = ("electrical", "feedback", "engine", "actuator_flag", "plausibility", "vacuum_plausibility")
-FAULT_BOUND_FROM = ("inject", "out_of_range", "tracking")
-FAULT_FAMILIES = ("electrical", "mechanical", "comms")
 
 
 @dataclass(frozen=True)
@@ -188,7 +183,6 @@ class Scenario:
     unit_file: str | None = None  # a unit file the bench runs (instead of the seed's unit)
     calibration_file: str | None = None  # a calibration file the ECU starts from
     source: str = ""  # the scenario file it was read from
-    fault_case: Mapping[str, Any] = field(default_factory=dict)  # a fault matrix row (faultmatrix.case_of)
 
     @property
     def fault_injection(self) -> bool:
