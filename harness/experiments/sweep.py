@@ -51,9 +51,10 @@ from types import FrameType
 from typing import Any
 
 from dbc.errors import ConfigError
-from harness.experiments.sweepcase import run_case
+from harness.experiments.sweepcase import run_and_keep, run_chunk
 
 METHODS = ("grid", "lhs", "monte-carlo")
+CHUNK_MAX = 16  # cases per Dask task, at most (a finished task's rows are journalled together)
 PLAIN = ("scenario", "fault", "engine_rpm", "throttle_pct", "calibration", "unit_seed")
 TOP = {"seed", "method", "cases", "calibration", "unit", "spread", "population_seed", "factors"}
 
@@ -244,22 +245,12 @@ def _run_local(todo: list[dict[str, Any]], out: Path, done: Callable[[dict[str, 
         previous = signal.signal(signal.SIGINT, on_sigint)
     try:
         for case in todo:
-            done(_finish(case, run_case(case), out))
+            done(run_and_keep(case, str(out)))
             if stop:
                 raise KeyboardInterrupt
     finally:
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
-
-
-def _finish(case: dict[str, Any], row: dict[str, Any], out: Path) -> dict[str, Any]:
-    """A failing case once more, recording its frames (the same deterministic run)."""
-    if not row["passed"]:
-        log = out / "failed" / f"case-{case['index']}.log"
-        log.parent.mkdir(parents=True, exist_ok=True)
-        run_case(case, record=str(log))
-        row["log"] = str(log)
-    return row
 
 
 def _run_dask(
@@ -276,16 +267,12 @@ def _run_dask(
         )
     client = Client(cluster if cluster is not None else scheduler)
     try:
-        futures = {client.submit(run_case, case, pure=False): case for case in todo}
+        size = max(1, min(CHUNK_MAX, len(todo) // (4 * workers)))  # four tasks per worker, at least
+        chunks = [todo[i : i + size] for i in range(0, len(todo), size)]
+        futures = [client.submit(run_chunk, chunk, str(out), pure=False) for chunk in chunks]
         for fut in as_completed(futures):
-            case = futures[fut]
-            row = fut.result()
-            if not row["passed"]:
-                log = out / "failed" / f"case-{case['index']}.log"
-                log.parent.mkdir(parents=True, exist_ok=True)
-                client.submit(run_case, case, str(log), pure=False).result()
-                row["log"] = str(log)
-            done(row)
+            for row in fut.result():
+                done(row)
     finally:
         client.close()
         if cluster is not None:

@@ -119,3 +119,22 @@ def run_case(case: dict[str, Any], record: str | None = None, plot: str | None =
             plot_result(result, Path(plot))
     row["run_s"] = round(time.perf_counter() - t0, 3)
     return row
+
+
+def run_and_keep(case: dict[str, Any], out: str) -> dict[str, Any]:
+    """:func:`run_case`; a failing case once more, recording its frames to ``OUT/failed/case-N.log``
+    (the bench is deterministic: the same run).  What a sweep's worker runs, so the re-run is
+    spread like the cases (on a remote cluster the log is on the worker's file system)."""
+    row = run_case(case)
+    if not row["passed"]:
+        log = Path(out) / "failed" / f"case-{case['index']}.log"
+        log.parent.mkdir(parents=True, exist_ok=True)
+        run_case(case, record=str(log))
+        row["log"] = str(log)
+    return row
+
+
+def run_chunk(cases: list[dict[str, Any]], out: str) -> list[dict[str, Any]]:
+    """:func:`run_and_keep` for several cases: one task of a sweep's worker (fewer, longer tasks keep
+    the scheduler's share of the two cores small)."""
+    return [run_and_keep(case, out) for case in cases]
