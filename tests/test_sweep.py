@@ -207,3 +207,17 @@ def test_summary_bins_a_continuous_factor_and_lists_every_named_level() -> None:
     assert fault_line.count("%") == 17  # a named factor: every level
     k_line = next(line for line in text.splitlines() if line.startswith("  electric.K_motor:"))
     assert k_line.count("%") == 4  # a continuous one: by quarter of its range
+
+
+def test_a_scaled_factor_multiplies_the_base_units_value(tmp_path: Path) -> None:
+    heavy = ROOT / "params" / "electric-slow-heavy.toml"
+    from harness.nodes.params import load_unit
+
+    base = load_unit(heavy)[0]
+    text = f"unit = '{heavy}'\n[factors]\nscenario = ['fig14']\n"
+    text += "'electric.T_motor' = {scale = [0.5, 1.5], levels = 2}\ntheta_closed = {scale = [1.0, 1.0], levels = 1}\n"
+    cases = sweep.cases(sweep.load_spec(_spec(tmp_path, text)))
+    assert [c["electric.T_motor"] for c in cases] == pytest.approx(
+        [0.5 * base.electric.T_motor, 1.5 * base.electric.T_motor]
+    )
+    assert cases[0]["theta_closed"] == pytest.approx(base.theta_closed)

@@ -196,18 +196,20 @@ def case_seed(seed: int, index: int) -> int:
     return int.from_bytes(hashlib.sha256(f"sweep-{seed}-{index}".encode()).digest()[:4], "little") % 2**31
 
 
-def _base_value(name: str) -> float:
+def _base_value(name: str, unit_file: str | None) -> float:
+    """What ``{scale = [lo, hi]}`` multiplies: the value of unit-file key ``name`` in the spec's base unit."""
     from emulator.unit import draw_unit
+    from harness.nodes.params import load_unit
 
-    unit = draw_unit(None)
+    unit = load_unit(unit_file)[0] if unit_file else draw_unit(None)
     section, _, key = name.partition(".")
-    return float(getattr(getattr(unit, section), key) if key else getattr(unit, section)) if "." in name else 1.0
+    return float(getattr(getattr(unit, section), key) if key else getattr(unit, name))
 
 
 def cases(spec: SweepSpec) -> list[dict[str, Any]]:
     """Every case of the spec, in order: the factors, ``index``, ``seed`` and the spec's base (``_spec``)."""
     names = [f.name for f in spec.factors]
-    bases = [_base_value(f.name) if f.scale else 1.0 for f in spec.factors]
+    bases = [_base_value(f.name, spec.base.get("unit")) if f.scale else 1.0 for f in spec.factors]
     if spec.method == "grid":
         combos: Iterable[tuple[Any, ...]] = itertools.product(
             *(f.grid(b) for f, b in zip(spec.factors, bases, strict=True))
