@@ -142,12 +142,11 @@ class ElectricController:
         self.landing = 0  # stop soft-landing acts at: +1 closed, -1 open, 0 none
         self.hold_pct = 50.0  # holding value on the seat, PWM % (tightening acts beyond it)
         self._f_open: float | None = None  # opening force met by the last landing, % PWM
-        # reference trajectory: position, speed, acceleration now; the positions and speeds it
-        # had, newest last (the feedback compares the valve with where the trajectory was one
-        # dead time ago, since the feed-forward sent then acts now)
+        # reference trajectory: position and speed now; the positions and speeds it had, newest
+        # last (the feedback compares the valve with where the trajectory was one dead time ago,
+        # since the feed-forward sent then acts now)
         self.r_pct = 0.0
         self.r_speed = 0.0
-        self.r_acc = 0.0
         self._r_hist: deque[tuple[float, float]] = deque(maxlen=p.delay_steps + 1)
 
     def reset(self, position_pct: float) -> None:
@@ -169,7 +168,11 @@ class ElectricController:
         self.phase = SeatPhase.OFF
         self.landing = 0
         self._f_open = None
-        self.r_pct, self.r_speed, self.r_acc = position_pct, 0.0, 0.0
+        self._restart_trajectory(position_pct)
+
+    def _restart_trajectory(self, position_pct: float) -> None:
+        """The reference trajectory starts again at rest at ``position_pct``."""
+        self.r_pct, self.r_speed = position_pct, 0.0
         self._r_hist.clear()
 
     def _trajectory(self, demand_pct: float) -> tuple[float, float, float]:
@@ -183,7 +186,6 @@ class ElectricController:
         a = 2.0 * wn * (v_target - self.r_speed)
         self.r_pct += p.Ts * (self.r_speed + 0.5 * p.Ts * a)
         self.r_speed += p.Ts * a
-        self.r_acc = a
         hist = self._r_hist
         hist.append((self.r_pct, self.r_speed))
         r_then, v_then = hist[0]
@@ -259,8 +261,7 @@ class ElectricController:
             if tp is None:
                 ref, v_ref, u_ff = self._trajectory(ref)
             else:  # onto the seat: tightening's own phases
-                self.r_pct, self.r_speed, self.r_acc = x2, 0.0, 0.0
-                self._r_hist.clear()
+                self._restart_trajectory(x2)
         e = ref - x2
         # The integral and the friction feed-forward see the error of the estimate consistent
         # with the measurement (d samples back): at rest the prediction to now carries the
@@ -356,6 +357,5 @@ class ElectricController:
         x1, x2 = obs.update(measured_pct)
         self.x1, self.x2 = self._now(x1, x2) if self._d else (x1, x2)
         self.u = duty_pct - 50.0
-        self.r_pct, self.r_speed, self.r_acc = self.x2, 0.0, 0.0  # closed loop resumes from here
-        self._r_hist.clear()
+        self._restart_trajectory(self.x2)  # closed loop resumes from here
         self._predict(obs, self.u)
