@@ -27,7 +27,7 @@ import json
 import os
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,7 +37,7 @@ import numpy as np
 
 from dbc.codec import Receiver, default_codec
 from dbc.e2e import E2EStatus
-from dbc.errors import BenchTimeoutError
+from dbc.errors import BenchError, BenchTimeoutError
 from harness.buses.factory import TEST_GROUP, open_bus
 from harness.nodes import wiring
 from harness.nodes.vehicle import VehicleStep
@@ -196,12 +196,7 @@ async def measure(
                 await sup.stop()
         finally:
             bus.shutdown()
-        reports = {}
-        for name, path in stats.items():
-            if not path.exists():
-                rc = next(c.returncode for c in children if c.name == name)
-                raise BenchTimeoutError(f"{name} wrote no statistics (exit code {rc})")
-            reports[name] = json.loads(path.read_text())
+        reports = read_reports(stats, children)
     cmd_fb, fb_cmd = listener.latencies()
     return {
         "seconds": wall,
@@ -374,3 +369,16 @@ def run_json(r: dict) -> dict[str, Any]:
         "steal_s": r.get("steal_s"),
         "load": r.get("load"),
     }
+
+
+def read_reports(
+    stats: dict[str, Path], children: Sequence[Child], error: type[BenchError] = BenchTimeoutError
+) -> dict[str, dict]:
+    """The exit reports (``--stats-out``) the node processes wrote; ``error`` names one that wrote none."""
+    reports = {}
+    for name, path in stats.items():
+        if not path.exists():
+            rc = next(c.returncode for c in children if c.name == name)
+            raise error(f"{name} wrote no statistics (exit code {rc})")
+        reports[name] = json.loads(path.read_text())
+    return reports

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import sys
 import tempfile
 from dataclasses import dataclass, field
@@ -47,7 +46,7 @@ from dbc.errors import BenchError
 from harness.buses.factory import TEST_GROUP, open_bus
 from harness.nodes import wiring
 from harness.nodes.vehicle import VehicleStep
-from harness.perf.realtime import steal_seconds, wait_for_frames
+from harness.perf.realtime import read_reports, steal_seconds, wait_for_frames
 from harness.realtime.procs import PARENT_ENV, Child, Supervisor, wgbench_argv
 from harness.runtime.rtclock import RealtimeClock, Scheduling, quiet_gc, run_realtime
 
@@ -222,12 +221,7 @@ async def soak(
                 await sup.stop()
         finally:
             bus.shutdown()
-        reports = {}
-        for name, path in stats.items():
-            if not path.exists():
-                rc = next(c.returncode for c in nodes if c.name == name)
-                raise BenchError(f"{name} wrote no statistics (exit code {rc})")
-            reports[name] = json.loads(path.read_text())
+        reports = read_reports(stats, nodes, BenchError)
     return {
         "seconds": wall,
         "bus": bus_spec,
