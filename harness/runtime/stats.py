@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+RECENT = 1000  # ticks the recent percentiles are taken over
+
 
 @dataclass
 class LoopStats:
@@ -20,7 +22,8 @@ class LoopStats:
     late: int = 0  # ticks later than late_threshold_s
     max_s: float = 0.0
     _samples: list[float] = field(default_factory=list, repr=False)
-    _recent: deque[float] = field(default_factory=lambda: deque(maxlen=1000), repr=False)
+    _recent: deque[float] = field(default_factory=lambda: deque(maxlen=RECENT), repr=False)
+    _recent_nonzero: int = field(default=0, repr=False)  # how many of _recent are not 0.0
 
     def record(self, lateness_s: float) -> None:
         """Record one tick that started ``lateness_s`` after its deadline."""
@@ -29,7 +32,12 @@ class LoopStats:
             self.max_s = lateness_s
         if lateness_s > self.late_threshold_s:
             self.late += 1
-        self._recent.append(lateness_s)
+        recent = self._recent
+        if len(recent) == RECENT and recent[0] != 0.0:  # the sample the append pushes out
+            self._recent_nonzero -= 1
+        if lateness_s != 0.0:
+            self._recent_nonzero += 1
+        recent.append(lateness_s)
         if len(self._samples) < self.max_samples:
             self._samples.append(lateness_s)
         else:  # keep a uniform-in-time reservoir cheaply: overwrite cyclically
@@ -41,6 +49,7 @@ class LoopStats:
         self.max_s = 0.0
         self._samples.clear()
         self._recent.clear()
+        self._recent_nonzero = 0
 
     def percentile(self, q: float) -> float:
         """Lateness percentile ``q`` (0..100) in seconds; 0 without samples."""
@@ -49,8 +58,9 @@ class LoopStats:
         return float(np.percentile(np.asarray(self._samples), q))
 
     def recent_percentiles(self) -> tuple[float, float]:
-        """(p50, p99) lateness in seconds over the last 1000 ticks."""
-        if not self._recent:
+        """(p50, p99) lateness in seconds over the last :data:`RECENT` ticks."""
+        if not self._recent or not self._recent_nonzero:
+            # every tick on its deadline (simulated time): what numpy gives for all zeros, without it
             return 0.0, 0.0
         p50, p99 = np.percentile(np.fromiter(self._recent, float), [50, 99])
         return float(p50), float(p99)
