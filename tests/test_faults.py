@@ -13,6 +13,7 @@ from ecu.diagnostics import CONFIRMED, DiagnosticLimits, DtcId
 from ecu.monitors import Reaction
 from emulator.faults import FaultId
 from emulator.sensor import g
+from harness.experiments.faultcases import check_names
 from harness.experiments.faultmatrix import CASES, FaultCase, run_case
 from harness.sim import SimBench
 
@@ -23,6 +24,7 @@ SENSOR_RANGE = (DtcId.SENSOR_RANGE_LOW, DtcId.SENSOR_RANGE_HIGH)
 def test_fault_matrix(case: FaultCase) -> None:
     r = run_case(case, seed=1)
     assert r.passed, r.checks
+    assert tuple(r.checks) == check_names(case)  # what the row's scenario file bounds, in its order
     if case.expected is not None:
         assert math.isfinite(r.detected_s) and r.detected_s >= r.injected_s
         assert case.min_s - 1e-6 <= r.latency_s <= case.bound_s + 0.001

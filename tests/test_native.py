@@ -21,7 +21,7 @@ from types import ModuleType
 import pytest
 
 from harness import native
-from harness.experiments.faultcases import CASES
+from harness.experiments.faultmatrix import CASES
 
 SCENARIOS = ("fig14", "fig16", "fig11", "fig13", "pulsation-ramp", "fig17-da", "fig18-l0.8")
 

@@ -33,7 +33,7 @@ USER = ROOT / "tests" / "data" / "scenarios" / "steps-sensor-short.toml"
 def test_every_shipped_file_is_a_catalogue_scenario() -> None:
     files = shipped_files()
     assert [p.stem for p in files] == list(SCENARIOS)
-    assert len(files) == 25
+    assert len(files) == 25 + 21  # the catalogue's and the fault matrix's rows (tests/test_fault_files.py)
     for path in files:
         scenario = load(path)
         assert scenario.name == path.stem and scenario.source == str(path)
@@ -169,9 +169,11 @@ ERRORS = [
     ("top", 'unit = "no-such-unit.toml"\n', "{f}:1: unit: no such file"),
     ("top", 'end_stops = "learned"\n', "{f}:1: end_stops: 'learned' is not one of eol, nominal, autofind, config"),
     ("top", 'judge = "landing"\nfigures = [{ name = "ripple_pct" }]\n', "{f}:2: figures[0].name: 'ripple_pct' is not"),
-    ("top", 'judge = "ripple"\n', "{f}:1: judge: 'ripple' is not one of autofind, hold, landing, pulsation"),
+    ("top", 'judge = "ripple"\n', "{f}:1: judge: 'ripple' is not one of autofind, fault_matrix, hold, landing"),
     ("end", "[controller_params]\nlamda = 0.8\n", "{f}:44: controller_params.lamda: unknown key"),
     ("end", "[[dtc]]\ndtc = 'VACUUM_LOW'\n", "{f}:43: dtc[1].within_s: missing (required)"),
+    ("end", "[[stalls]]\nt_s = 1.0\nnode = 'bus'\n", "{f}:45: stalls[0].node: 'bus' is not one of emulator, ecu"),
+    ("end", "[[stalls]]\nt_s = 1.0\nnode = 'ecu'\n", "{f}:43: stalls[0].duration_s: missing (required)"),
     (
         "end",
         "[[xfail]]\nfigure = 'ripple_pct'\nmeasured = '1'\n",
@@ -244,7 +246,7 @@ k = [
 def test_scenarios_lists_the_shipped_files(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["scenarios"]) == 0
     out = capsys.readouterr().out
-    assert out.splitlines()[0].startswith("fig11 ") and "fig14 " in out
+    assert out.splitlines()[0].startswith("fault-counter-frozen ") and "\nfig14 " in out
     assert f"scenario files: {shipped_files()[0].parent}" in out
 
 
@@ -284,6 +286,27 @@ def test_a_users_file_across_processes_fails_on_its_dtc_bound(loopback_multicast
     assert dtc["verdict"] == "FAIL" and 0.005 < dtc["value"] < 0.5
     assert rows["safe_state_s"]["value"] is not None and rows["safe_state_s"]["value"] < 0.5
     assert len(doc["steps"]) == 2 and log.stat().st_size > 0
+
+
+@pytest.mark.multiproc
+@pytest.mark.realtime
+def test_a_fault_row_across_processes_is_judged_as_in_simulated_time(loopback_multicast: None, tmp_path: Path) -> None:
+    """A row's file with --bus: emulator and ECU as processes, the judge reads the bus; its bound too tight
+    fails the run (exit 3) on the bound alone, while the DTC and the safe state are seen."""
+    from harness.buses.factory import TEST_GROUP
+    from harness.realtime.procs import wgbench_argv
+
+    row = next(p for p in shipped_files() if p.stem == "fault-sensor-short-to-ground").read_text()
+    old = 'within = "electrical"\nnot_before = "electrical"'
+    assert old in row
+    path = tmp_path / "fault-tight.toml"
+    path.write_text(row.replace(old, "within_s = 0.005\nnot_before_s = 0.0"))
+    argv = wgbench_argv("run", str(path), "--json", "--bus", f"udp_multicast:{TEST_GROUP},port=43395")
+    out = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 3, out.stderr[-3000:]
+    verdicts = {f["name"]: f["verdict"] for f in json.loads(out.stdout)["figures"]}
+    assert verdicts == {**dict.fromkeys(("detected", "not_before_debounce", "safe_state", "valve_open"), "PASS"),
+                        "within_bound": "FAIL"}  # fmt: skip
 
 
 def test_the_readme_example_is_the_users_file() -> None:

@@ -1,21 +1,25 @@
-"""The fault matrix's cases: every fault of the catalogue the ECU must catch, and the host stalls it must not.
+"""A fault matrix row: the fault (or the node stalled), the DTC and reaction expected, the bounds that judge it.
 
-Each :class:`FaultCase` names the fault (or the node stalled), the DTC and
-reaction expected and the bounds the detection is judged by; the bounds
-follow from the ECU's limits (:class:`ecu.diagnostics.DiagnosticLimits`) and
-are explained in :mod:`harness.experiments.faultmatrix`, which runs and judges
-them.
+The rows are scenario files (``scenarios/fault-*.toml``, whose ``[fault_case]``
+table :mod:`harness.experiments.faultfile` reads into a :class:`FaultCase`):
+every fault of the catalogue the ECU must catch, and the host stalls it must
+not take for one.  The bounds follow from the ECU's limits
+(:class:`ecu.diagnostics.DiagnosticLimits`); a file names them
+(:data:`WITHIN_S`, :data:`NOT_BEFORE_S`) or gives seconds.  What they count
+from and why they are what they are is in :mod:`harness.experiments.faultmatrix`,
+which runs the rows; :mod:`harness.experiments.faultjudge` judges a run.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from ecu.diagnostics import DiagnosticLimits, DtcId
 from ecu.monitors import Reaction
 from emulator.faults import FaultId, FaultMode
 
 T_INJECT_S = 0.5
+START_PCT = 60.0  # the demand held until the injection
 RUN_AFTER_S = 2.0
 PERIOD_S = 0.001
 LIMITS = DiagnosticLimits()
@@ -40,6 +44,35 @@ ACTUATOR_FLAG_MIN_S = 9 * PERIOD_S  # driver flags are debounced 10 samples
 PLAUSIBILITY_MIN_S = (LIMITS.plausibility_samples - 1) * PERIOD_S
 VACUUM_PLAUSIBILITY_MIN_S = (LIMITS.plausibility_samples_vacuum - 1) * PERIOD_S - 0.010  # start: one status period
 
+# the bounds a file names ([fault_case] within = "electrical", not_before = "feedback_lost"), in seconds
+WITHIN_S: dict[str, float] = {
+    "electrical": ELECTRICAL_S,
+    "feedback": FEEDBACK_S,
+    "engine": ENGINE_S,
+    "actuator_flag": ACTUATOR_FLAG_S,
+    "plausibility": PLAUSIBILITY_S,
+    "vacuum_plausibility": VACUUM_PLAUSIBILITY_S,
+}
+NOT_BEFORE_S: dict[str, float] = {
+    "electrical": ELECTRICAL_MIN_S,
+    "feedback": FEEDBACK_MIN_S,
+    "feedback_lost": FEEDBACK_LOST_MIN_S,
+    "engine": ENGINE_MIN_S,
+    "actuator_flag": ACTUATOR_FLAG_MIN_S,
+    "plausibility": PLAUSIBILITY_MIN_S,
+    "vacuum_plausibility": VACUUM_PLAUSIBILITY_MIN_S,
+}
+# and "stall", from the row's own stall: the ECU's watchdog confirms at its first step after the stall,
+# so not before the stall's length and within two control periods of its end
+STALL_BOUND = "stall"
+FAMILIES = ("electrical", "mechanical", "comms", "host")
+BOUND_FROM = ("inject", "out_of_range", "tracking")
+
+
+def stall_bounds(stall_s: float) -> tuple[float, float]:
+    """(not before, within) of the ``"stall"`` bound for a stall of ``stall_s`` seconds."""
+    return stall_s, stall_s + 2 * PERIOD_S
+
 
 @dataclass(frozen=True)
 class FaultCase:
@@ -47,7 +80,7 @@ class FaultCase:
 
     name: str
     fault: FaultId
-    family: str  # electrical | mechanical | comms
+    family: str  # electrical | mechanical | comms | host
     expected: DtcId | None
     reaction: Reaction
     mode: FaultMode = FaultMode.VALUE
@@ -63,192 +96,26 @@ class FaultCase:
     min_s: float = ELECTRICAL_MIN_S  # and not before this: a debounce that is cut short fails too
     duration_s: float = 0.0  # of the injected fault; 0: until the end of the run
     stall: str | None = None  # instead of a fault: this node is stalled for ``param`` seconds (family host)
+    row: int = field(default=0, compare=False)  # its place in the matrix (the file's [fault_case] row)
 
 
-CASES: tuple[FaultCase, ...] = (
-    FaultCase("sensor open circuit", FaultId.SENSOR_OPEN, "electrical", DtcId.SENSOR_RANGE_LOW, Reaction.DRIVE_OPEN),
-    FaultCase(
-        "sensor short to ground", FaultId.SENSOR_SHORT_GND, "electrical", DtcId.SENSOR_RANGE_LOW, Reaction.DRIVE_OPEN
-    ),
-    FaultCase(
-        "sensor short to supply",
-        FaultId.SENSOR_SHORT_SUPPLY,
-        "electrical",
-        DtcId.SENSOR_RANGE_HIGH,
-        Reaction.DRIVE_OPEN,
-    ),
-    FaultCase(
-        "sensor drift 8 V/s",
-        FaultId.SENSOR_DRIFT,
-        "electrical",
-        DtcId.SENSOR_RANGE_HIGH,
-        Reaction.DRIVE_OPEN,
-        param=8.0,
-        bound_from="out_of_range",
-    ),
-    FaultCase(
-        "sensor stuck in range",
-        FaultId.SENSOR_STUCK,
-        "mechanical",
-        DtcId.POSITION_PLAUSIBILITY,
-        Reaction.DEENERGISE,
-        mode=FaultMode.FREEZE,
-        step_to_pct=25.0,
-        bound_s=PLAUSIBILITY_S,
-        min_s=PLAUSIBILITY_MIN_S,
-    ),
-    FaultCase(
-        "valve jammed",
-        FaultId.VALVE_JAMMED,
-        "mechanical",
-        DtcId.POSITION_PLAUSIBILITY,
-        Reaction.DEENERGISE,
-        step_to_pct=25.0,
-        can_open=False,
-        bound_s=PLAUSIBILITY_S,
-        min_s=PLAUSIBILITY_MIN_S,
-    ),
-    FaultCase(
-        "motor open circuit",
-        FaultId.MOTOR_OPEN,
-        "mechanical",
-        DtcId.ACTUATOR_FAULT,
-        Reaction.DEENERGISE,
-        bound_s=ACTUATOR_FLAG_S,
-        min_s=ACTUATOR_FLAG_MIN_S,
-    ),
-    FaultCase(
-        "over-temperature",
-        FaultId.OVER_TEMPERATURE,
-        "mechanical",
-        DtcId.ACTUATOR_OVERTEMP,
-        Reaction.DEENERGISE,
-        bound_s=ACTUATOR_FLAG_S,
-        min_s=ACTUATOR_FLAG_MIN_S,
-    ),
-    FaultCase(
-        "feedback lost",
-        FaultId.FEEDBACK_DROP,
-        "comms",
-        DtcId.FEEDBACK_TIMEOUT,
-        Reaction.DRIVE_OPEN,
-        param=1.0,
-        bound_s=FEEDBACK_S,
-        min_s=FEEDBACK_LOST_MIN_S,
-    ),
-    FaultCase(
-        "feedback replayed",
-        FaultId.FEEDBACK_REPEAT,
-        "comms",
-        DtcId.FEEDBACK_E2E,
-        Reaction.DRIVE_OPEN,
-        bound_s=FEEDBACK_S,
-        min_s=FEEDBACK_MIN_S,
-    ),
-    FaultCase(
-        "counter frozen",
-        FaultId.COUNTER_FROZEN,
-        "comms",
-        DtcId.FEEDBACK_E2E,
-        Reaction.DRIVE_OPEN,
-        mode=FaultMode.FREEZE,
-        bound_s=FEEDBACK_S,
-        min_s=FEEDBACK_MIN_S,
-    ),
-    FaultCase(
-        "CRC corrupted",
-        FaultId.CRC_CORRUPT,
-        "comms",
-        DtcId.FEEDBACK_E2E,
-        Reaction.DRIVE_OPEN,
-        mode=FaultMode.RANDOM,
-        bound_s=FEEDBACK_S,
-        min_s=FEEDBACK_MIN_S,
-    ),
-    FaultCase(
-        "wrong length",
-        FaultId.WRONG_LENGTH,
-        "comms",
-        DtcId.FEEDBACK_E2E,
-        Reaction.DRIVE_OPEN,
-        param=4.0,
-        bound_s=FEEDBACK_S,
-        min_s=FEEDBACK_MIN_S,
-    ),
-    FaultCase(
-        "engine speed lost",
-        FaultId.ENGINE_SPEED_LOST,
-        "comms",
-        DtcId.ENGINE_SPEED_LOST,
-        Reaction.NONE,
-        bound_s=ENGINE_S,
-        min_s=ENGINE_MIN_S,
-    ),
-    # vacuum wastegate: the valve closes by its spring when vacuum is missing, so a lost vacuum can only be
-    # answered by the engine (boost-limit request); an EPC stuck venting holds the valve closed likewise
-    FaultCase(
-        "vacuum leak",
-        FaultId.VACUUM_LEAK,
-        "mechanical",
-        DtcId.VACUUM_LOW,
-        Reaction.BOOST_LIMIT,
-        param=300.0,
-        step_to_pct=20.0,
-        can_open=False,
-        actuator="vacuum",
-        bound_s=VACUUM_PLAUSIBILITY_S,
-        min_s=VACUUM_PLAUSIBILITY_MIN_S,
-        bound_from="tracking",
-        run_s=5.0,
-    ),
-    # without a pressure sensor an EPC stuck venting looks exactly like a lost vacuum
-    FaultCase(
-        "EPC stuck venting",
-        FaultId.EPC_STUCK,
-        "mechanical",
-        DtcId.VACUUM_LOW,
-        Reaction.BOOST_LIMIT,
-        param=100.0,
-        step_to_pct=20.0,
-        can_open=False,
-        actuator="vacuum",
-        bound_s=VACUUM_PLAUSIBILITY_S,
-        min_s=VACUUM_PLAUSIBILITY_MIN_S,
-        bound_from="tracking",
-        run_s=5.0,
-    ),
-    FaultCase(
-        "vacuum sensor open circuit",
-        FaultId.SENSOR_OPEN,
-        "electrical",
-        DtcId.SENSOR_RANGE_LOW,
-        Reaction.DRIVE_OPEN,
-        actuator="vacuum",
-    ),
-    # host stalls: tolerated up to 15 ms; an ECU stalled for 200 ms is the ECU's own DTC, not a safe state
-    FaultCase(
-        "emulator stalled 15 ms", FaultId.NONE, "host", None, Reaction.NONE, param=HOST_STALL_S, stall="emulator"
-    ),
-    FaultCase("ECU stalled 15 ms", FaultId.NONE, "host", None, Reaction.NONE, param=HOST_STALL_S, stall="ecu"),
-    FaultCase(
-        "feedback held 15 ms, burst",
-        FaultId.FEEDBACK_DELAY,
-        "host",
-        None,
-        Reaction.NONE,
-        param=1.0,  # held far longer than the fault lasts: released together when it ends
-        duration_s=HOST_STALL_S,
-    ),
-    FaultCase(
-        "ECU stalled 200 ms",
-        FaultId.NONE,
-        "host",
-        DtcId.ECU_WATCHDOG,
-        Reaction.BOOST_LIMIT,
-        param=ECU_STALL_S,
-        stall="ecu",
-        bound_s=ECU_STALL_S + 2 * PERIOD_S,
-        min_s=ECU_STALL_S,
-    ),
-)
+def check_names(case: FaultCase) -> tuple[str, ...]:
+    """The checks a run of ``case`` is judged by (:func:`harness.experiments.faultjudge.judge`), in order."""
+    names = ["detected"]
+    if case.family == "host":
+        names += ["no other confirmed DTC" if case.expected is not None else "no confirmed DTC", "no safe state"]
+    if case.expected is not None:
+        names += ["within bound", "not before debounce"]
+    if case.reaction in (Reaction.DRIVE_OPEN, Reaction.DEENERGISE):
+        names.append("safe state")
+        if case.can_open:
+            names.append("valve open")
+    return tuple(names)
+
+
+def figure_name(check: str) -> str:
+    """A check as a scenario file's figure names it: ``within bound`` -> ``within_bound``."""
+    return check.lower().replace(" ", "_")
+
+
 SAFE_STATE_MODE = 4  # ECU_Status.Status_Mode SAFE_STATE

@@ -1,5 +1,12 @@
 """The fault matrix: every fault injected once in simulated time, detection and safe state judged.
 
+The rows are scenario files (``scenarios/fault-*.toml``) with a ``[fault_case]``
+table (:class:`~harness.experiments.faultcases.FaultCase`: the DTC and reaction
+expected, the bounds by name or in seconds, what they count from);
+:data:`CASES` lists them in their ``row`` order.  ``wgbench faults`` runs
+them all (:func:`run_case`), ``wgbench run fault-...`` one alone as a
+scenario; both judge the trace with :func:`~harness.experiments.faultjudge.judge`.
+
 Each case: the bench holds 60 %, the fault is requested over the bus
 (HIL_FaultInject) at 0.5 s, for stuck/jammed faults the demand then steps so
 the fault can show, and the trace is read for
@@ -40,121 +47,39 @@ state.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-
+from dbc.errors import ConfigError
 from ecu.app import EcuConfig
-from ecu.monitors import Reaction
 from emulator.unit import Unit
-from harness.analysis.trace import Trace
+from harness.experiments.catalogue import CATALOGUE
 from harness.experiments.faultcases import (
-    CASES,
     ECU_STALL_S,
     ELECTRIC_TRAVEL_S,
     HOST_STALL_S,
-    LIMITS,
-    PERIOD_S,
-    SAFE_STATE_MODE,
     SPRING_RETURN_S,
+    START_PCT,
     T_INJECT_S,
     FaultCase,
 )
+from harness.experiments.faultjudge import FaultResult, judge
 from harness.sim import SimBench, run_in_sim_time
 
 __all__ = ["CASES", "FaultCase", "FaultResult", "judge", "print_matrix", "run_case", "run_case_async"]
 
 
-@dataclass
-class FaultResult:
-    """What the trace showed for one case."""
-
-    case: FaultCase
-    injected_s: float
-    detected_s: float
-    safe_s: float
-    open_s: float
-    checks: dict[str, bool]
-    latency_s: float = math.nan  # what the bound judges: from its start to the DTC (or the safe state)
-
-    @property
-    def passed(self) -> bool:
-        return all(self.checks.values())
+def _rows() -> tuple[FaultCase, ...]:
+    """The shipped files' rows in their ``[fault_case] row`` order (1, 2, ... each once)."""
+    rows = sorted(((s.fault_case, s.source) for s in CATALOGUE if s.fault_case is not None), key=lambda r: r[0].row)
+    for k, (case, source) in enumerate(rows, start=1):
+        if case.row != k:
+            raise ConfigError(f"{source}: fault_case.row: {case.row} where row {k} is due (each row once, from 1)")
+    return tuple(case for case, _ in rows)
 
 
-def _first(t: np.ndarray, mask: np.ndarray, after: float) -> float:
-    idx = np.nonzero(mask & (t >= after))[0]
-    return float(t[idx[0]]) if idx.size else math.inf
-
-
-def judge(case: FaultCase, trace: Trace, safe_duty_pct: float) -> FaultResult:
-    """Read detection, safe state and valve position off a finished run."""
-    t_inj, _ = trace.signal("Fault_Id")
-    injected = float(t_inj[0]) if t_inj.size else math.inf
-    if case.stall is not None:
-        injected = T_INJECT_S  # no frame says so: the stall begins when the case's run does
-    detected = math.inf
-    t_dtc, dtcs = trace.message("ECU_Dtc")
-    if case.expected is not None:
-        mask = (dtcs["Dtc_Index"] == int(case.expected)) & (dtcs["Dtc_Confirmed"] == 1)
-        detected = _first(t_dtc, mask, injected)
-    # the reaction follows a confirmed DTC (whichever confirms first): a command that merely looks like
-    # the safe state before that (a vacuum PI saturating at 0 % on an opening step) is control, not safety
-    reacted = _first(t_dtc, dtcs["Dtc_Confirmed"] == 1, injected)
-    safe = math.inf
-    if case.reaction is Reaction.DEENERGISE:
-        t, v = trace.signal("Command_Mode")
-        safe = _first(t, v == 0, reacted)
-    elif case.reaction is Reaction.DRIVE_OPEN:
-        t, values = trace.message("WG_Command")
-        safe = _first(
-            t, (values["Command_Mode"] == 1) & (np.abs(values["Command_Duty"] - safe_duty_pct) < 0.01), reacted
-        )
-    elif case.reaction is Reaction.BOOST_LIMIT:
-        t, v = trace.signal("Status_BoostLimitRequest")
-        safe = _first(t, v == 1, reacted)
-    t, pos = trace.signal("Truth_Position")
-    opened = _first(t, pos <= 5.0, injected)
-    start = injected
-    if case.bound_from == "out_of_range":
-        t_v, volts = trace.signal("Feedback_SensorVoltage")
-        start = _first(t_v, (volts < LIMITS.sensor_low_v) | (volts > LIMITS.sensor_high_v), injected)
-    elif case.bound_from == "tracking":
-        # the vacuum monitor counts while the tracking error exceeds its limit at full vacuum (duty <= 5 %);
-        # read off ECU_Status (10 ms), so the start is known to one status period, which the bound allows
-        t_s, status = trace.message("ECU_Status")
-        t_d, dem = trace.signal("Demand_Position")
-        demand = dem[np.clip(np.searchsorted(t_d, t_s, side="right") - 1, 0, dem.size - 1)]
-        failing = (np.abs(demand - status["Status_Position"]) > LIMITS.plausibility_error_pct) & (
-            status["Status_Duty"] <= 5.0
-        )
-        start = _first(t_s, failing, injected) - 0.010
-    checks: dict[str, bool] = {"detected": case.expected is None or math.isfinite(detected)}
-    if case.family == "host":
-        # a host stall: nothing confirmed but the expected DTC (if any), and never the safe state
-        others = dtcs["Dtc_Confirmed"] == 1
-        if case.expected is not None:
-            others &= dtcs["Dtc_Index"] != int(case.expected)
-        checks["no other confirmed DTC" if case.expected is not None else "no confirmed DTC"] = not math.isfinite(
-            _first(t_dtc, others, injected)
-        )
-        t_m, modes = trace.signal("Status_Mode")
-        checks["no safe state"] = not bool(((modes == SAFE_STATE_MODE) & (t_m >= injected)).any())
-    latency = math.nan
-    if case.expected is not None:
-        # comms faults are judged on the safe state (when there is one), the others on the confirmed DTC;
-        # one frame period of slack: the request reaches the emulator half a period after the HIL sent it
-        ref = safe if case.family == "comms" and case.reaction is not Reaction.NONE else detected
-        latency = ref - start
-        checks["within bound"] = latency <= case.bound_s + PERIOD_S
-        checks["not before debounce"] = latency >= case.min_s - 1e-6  # 1 us: the times are sums of periods
-    if case.reaction in (Reaction.DRIVE_OPEN, Reaction.DEENERGISE):
-        checks["safe state"] = math.isfinite(safe)
-        if case.can_open:
-            limit = ELECTRIC_TRAVEL_S if case.reaction is Reaction.DRIVE_OPEN else SPRING_RETURN_S
-            checks["valve open"] = opened - safe <= limit
-    return FaultResult(case, injected, detected, safe, opened, checks, latency)
+# the rows: the shipped scenario files that carry a [fault_case] (`wgbench run fault-...` runs one alone)
+CASES: tuple[FaultCase, ...] = _rows()
 
 
 async def run_case_async(
@@ -171,13 +96,13 @@ async def run_case_async(
     async with SimBench(
         seed=seed,
         actuator=case.actuator,
-        start_pct=60.0,
+        start_pct=START_PCT,
         fault_injection=True,
         record=record,
         ecu_config=ecu_config,
         unit=unit,
     ) as bench:
-        bench.demand(60.0)
+        bench.demand(START_PCT)
         await bench.run_for(T_INJECT_S)
         if case.stall is not None:
             bench.stall(case.stall, case.param)

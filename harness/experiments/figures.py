@@ -4,7 +4,9 @@ Auto-find (fig. 11): the learned stops' error against the unit's true stop
 voltages and the learning time; soft-landing and tightening (fig. 13): the
 end-stop impact speed, the PWM band while landing, the seal force; the
 pulsation filter (eq. 13): the ripple reduction in dB against a run of the
-same unit without the filter; the hold while the filter retunes.
+same unit without the filter; the hold while the filter retunes; a fault
+matrix row's checks, as ``wgbench faults`` judges them
+(:func:`harness.experiments.faultjudge.judge`).
 """
 
 from __future__ import annotations
@@ -116,12 +118,30 @@ def _hold_figures(result: ScenarioResult) -> dict[str, float]:
     return {"hold_deviation_pct": float(np.max(np.abs(y - 50.0))) if y.size else math.nan}
 
 
+def _fault_matrix_figures(result: ScenarioResult) -> dict[str, float]:
+    """A fault matrix row's checks (1: met, 0: not), as ``wgbench faults`` judges them, and the latency
+    its bounds judge (s)."""
+    from ecu.app import SAFE_OPEN_DUTY_PCT
+    from harness.experiments.faultcases import figure_name
+    from harness.experiments.faultjudge import judge
+
+    case = result.scenario.fault_case
+    if case is None:
+        return {}
+    safe_duty = result.scenario.ecu.get("safe_open_duty_pct") or SAFE_OPEN_DUTY_PCT[case.actuator]
+    found = judge(case, result.trace, safe_duty, result.t0)
+    out = {figure_name(name): float(ok) for name, ok in found.checks.items()}
+    out["latency_s"] = found.latency_s
+    return out
+
+
 # --- the judges a scenario file names (``judge = "autofind"``) ------------------------------
 JUDGES: dict[str, Callable[[ScenarioResult], Mapping[str, float]]] = {
     "autofind": _autofind_figures,  # stop_closed_error_pct, stop_open_error_pct, learning_time_s, ...
     "landing": _landing_figures,  # impact_speed_pct_s, landing_pwm_min/max_pct, landing_time_s, seal_force_n, sealed
     "pulsation": _pulsation_figures,  # ripple_pct, filter_flag; with a reference: ripple_off_pct, ripple_reduction_db
     "hold": _hold_figures,  # hold_deviation_pct
+    "fault_matrix": _fault_matrix_figures,  # a [fault_case] row's checks: detected, within_bound, ..., latency_s
 }
 JUDGE_FIGURES: dict[str, tuple[str, ...]] = {
     "autofind": ("stop_closed_error_pct", "stop_open_error_pct", "learning_time_s", "steps_start_after_find_s"),
@@ -135,6 +155,17 @@ JUDGE_FIGURES: dict[str, tuple[str, ...]] = {
     ),
     "pulsation": ("ripple_pct", "filter_flag", "ripple_off_pct", "ripple_reduction_db"),
     "hold": ("hold_deviation_pct",),
+    "fault_matrix": (
+        "detected",
+        "no_confirmed_dtc",
+        "no_other_confirmed_dtc",
+        "no_safe_state",
+        "within_bound",
+        "not_before_debounce",
+        "safe_state",
+        "valve_open",
+        "latency_s",
+    ),
 }
 
 

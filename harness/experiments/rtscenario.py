@@ -39,6 +39,8 @@ def _unsupported(scenario: Scenario) -> str | None:
         return f"end_stops = {scenario.bench['calibration']!r} (real time uses the unit's EOL sheet)"
     if scenario.reference is not None:
         return "a reference scenario (its judge compares two runs of one unit)"
+    if scenario.stalls:
+        return "stalls (a node the host stops running: in real time the host does that itself, see wgbench soak)"
     return None
 
 

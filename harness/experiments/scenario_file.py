@@ -34,12 +34,19 @@ A file says everything a :class:`~harness.experiments.spec.Scenario` is::
     reaction = "DRIVE_OPEN"
     within_s = 0.05
 
-plus ``[[requests]]`` (AUTOFIND, CLEAR_DTC, RESET_STATS at ``t_s``), ``judge`` (a name in
-:data:`~harness.experiments.figures.JUDGES`) with its ``[[figures]]`` bounds, ``reference`` (a scenario
-run after this one on the same unit), ``[ecu]`` (fields of :class:`~ecu.app.EcuConfig`) and
-``[[xfail]]`` (rows known to fail).  Every key is checked; an error is one line,
-``FILE:LINE: KEY: what is wrong``.  :mod:`tomllib` gives no positions, so the line is found by
-reading the text for the key's table and assignment (:class:`Locator`).
+plus ``[[requests]]`` (AUTOFIND, CLEAR_DTC, RESET_STATS at ``t_s``), ``[[stalls]]`` (``node``:
+emulator, ecu or vehicle not run by the host for ``duration_s`` from ``t_s``; simulated time only),
+``judge`` (a name in :data:`~harness.experiments.figures.JUDGES`) with its ``[[figures]]`` bounds,
+``reference`` (a scenario run after this one on the same unit), ``[ecu]`` (fields of
+:class:`~ecu.app.EcuConfig`) and ``[[xfail]]`` (rows known to fail).
+
+A row of the fault matrix (``scenarios/fault-*.toml``) adds ``[fault_case]``: the DTC and reaction
+expected and the bounds, by name (computed from the ECU's limits) or in seconds; what such a file
+may say and how its bounds are named is :func:`harness.experiments.faultfile.fault_case`'s to check.
+
+Every key is checked; an error is one line, ``FILE:LINE: KEY: what is wrong``.  :mod:`tomllib`
+gives no positions, so the line is found by reading the text for the key's table and assignment
+(:class:`~harness.experiments.toml_reader.Locator`).
 """
 
 from __future__ import annotations
@@ -57,8 +64,10 @@ from ecu.app import EcuConfig
 from ecu.monitors import Reaction
 from ecu.registry import CONTROLLER_PARAMS, DEFAULT_CONTROLLER
 from harness.analysis.metrics import StepSpec
+from harness.experiments.faultfile import fault_case
 from harness.experiments.figures import JUDGE_FIGURES, JUDGES
 from harness.experiments.spec import (
+    STALL_NODES,
     DtcBound,
     EngineStep,
     FaultEvent,
@@ -66,6 +75,7 @@ from harness.experiments.spec import (
     RequestEvent,
     SafeStateBound,
     Scenario,
+    StallEvent,
     Step,
     XFail,
 )
@@ -79,7 +89,8 @@ __all__ = ["load", "shipped_files"]
 _TOP_KEYS = {
     "name", "description", "paper_figure", "actuator", "controller", "controller_params", "seed", "unit",
     "calibration", "end_stops", "start_pct", "fault_injection", "duration_s", "engine", "spec", "demand",
-    "requests", "faults", "dtc", "safe_state", "judge", "figures", "reference", "ecu", "xfail",
+    "requests", "faults", "stalls", "dtc", "safe_state", "judge", "figures", "reference", "ecu", "xfail",
+    "fault_case",
 }  # fmt: skip
 
 
@@ -154,6 +165,16 @@ def _events(r: TomlReader, data: dict[str, Any]) -> tuple[tuple[RequestEvent, ..
         duration = r.number(f, "duration_s", w, 0.0, 65.535, 0.0)
         faults.append(FaultEvent(r.number(f, "t_s", w, 0.0), int(fault), int(action), int(mode), param, duration))
     return tuple(requests), tuple(faults)
+
+
+def _stalls(r: TomlReader, data: dict[str, Any]) -> tuple[StallEvent, ...]:
+    out = []
+    for i, x in enumerate(r.array(data, "stalls")):
+        w = f"stalls[{i}]."
+        r.only(x, w, ("t_s", "node", "duration_s"))
+        node = r.choice(x, "node", w, STALL_NODES)
+        out.append(StallEvent(r.number(x, "t_s", w, 0.0), node, r.number(x, "duration_s", w, 0.0, 3600.0)))
+    return tuple(out)
 
 
 def _bounds(
@@ -297,7 +318,9 @@ def _build(r: TomlReader, data: dict[str, Any], path: Path) -> Scenario:
         unit_file=unit_file,
         calibration_file=calibration_file,
         source=str(path),
+        stalls=_stalls(r, data),
     )
+    fields["fault_case"] = fault_case(r, data, fields, judge)
     try:
         return Scenario(**fields)
     except ConfigError as err:  # the scenario's own checks: steps in order, a spec that can fail, ...

@@ -47,6 +47,7 @@ from harness.experiments.spec import (
     SafeStateBound,
     Scenario,
     ScenarioResult,
+    StallEvent,
     Step,
     StepResult,
     XFail,
@@ -78,6 +79,7 @@ __all__ = [
     "SafeStateBound",
     "Scenario",
     "ScenarioResult",
+    "StallEvent",
     "Step",
     "StepResult",
     "XFail",
@@ -131,7 +133,7 @@ class Driven(Protocol):
     def now(self) -> float: ...
 
 
-_Event = Step | EngineStep | RequestEvent | FaultEvent
+_Event = Step | EngineStep | RequestEvent | FaultEvent | StallEvent
 
 
 def _apply(bench: Driven, event: _Event) -> None:
@@ -146,6 +148,10 @@ def _apply(bench: Driven, event: _Event) -> None:
         bench.engine(event.speed_rpm, event.throttle_pct, event.ramp_rpm_s)
     elif isinstance(event, RequestEvent):
         bench.vehicle.send_request(event.request)
+    elif isinstance(event, StallEvent):
+        if not isinstance(bench, SimBench):
+            raise ConfigError(f"a stall of the {event.node} runs in simulated time only")
+        bench.stall(event.node, event.duration_s)
     else:
         bench.vehicle.inject(
             event.fault, mode=event.mode, param=event.param, duration_s=event.duration_s, action=event.action
@@ -153,7 +159,7 @@ def _apply(bench: Driven, event: _Event) -> None:
 
 
 async def play(bench: Driven, scenario: Scenario, absolute: bool = False) -> None:
-    """Drive a running bench through the scenario's demand steps, engine changes, requests and faults.
+    """Drive a running bench through the scenario's demand steps, engine changes, requests, faults and stalls.
 
     In simulated time each wait is the time to the next event; ``absolute`` (real time) waits until the
     event's time from the start, so that the host's delays do not add up.
@@ -162,6 +168,7 @@ async def play(bench: Driven, scenario: Scenario, absolute: bool = False) -> Non
     events += [(e.t_s, 1, e) for e in scenario.engine_steps]
     events += [(r.t_s, 2, r) for r in scenario.requests]
     events += [(f.t_s, 3, f) for f in scenario.faults]
+    events += [(s.t_s, 4, s) for s in scenario.stalls]
     t_prev = 0.0
     t0 = bench.now
     for t_s, _, event in sorted(events, key=lambda ev: (ev[0], ev[1])):

@@ -20,6 +20,7 @@ from harness.analysis.trace import Trace
 
 if TYPE_CHECKING:
     from emulator.unit import Unit
+    from harness.experiments.faultcases import FaultCase
 
 FIG14_SPEC = StepSpec(overshoot_pct=5.0, settling_s=0.3, steady_state_error_pct=0.5)
 AUTOFIND_TIMEOUT_S = 10.0  # a start-up find that has not ended by then is a bench error
@@ -53,6 +54,19 @@ class FaultEvent:
     mode: int = 0  # VALUE
     param: float = 0.0
     duration_s: float = 0.0
+
+
+STALL_NODES = ("emulator", "ecu", "vehicle")
+
+
+@dataclass(frozen=True)
+class StallEvent:
+    """At ``t_s`` the host stops running ``node`` (one of :data:`STALL_NODES`) for ``duration_s`` seconds
+    (:meth:`harness.sim.SimBench.stall`): simulated time only."""
+
+    t_s: float
+    node: str
+    duration_s: float
 
 
 @dataclass(frozen=True)
@@ -183,6 +197,8 @@ class Scenario:
     unit_file: str | None = None  # a unit file the bench runs (instead of the seed's unit)
     calibration_file: str | None = None  # a calibration file the ECU starts from
     source: str = ""  # the scenario file it was read from
+    stalls: tuple[StallEvent, ...] = ()  # nodes the host stops running for a while
+    fault_case: FaultCase | None = None  # the fault matrix row the scenario is (its file's [fault_case])
 
     @property
     def fault_injection(self) -> bool:
@@ -223,6 +239,7 @@ class Scenario:
             if s.mode not in DEMAND_MODES:
                 raise ConfigError(f"scenario {self.name}: demand mode {s.mode!r} is not one of {DEMAND_MODES}")
         times = [e.t_s for e in self.faults] + [e.t_s for e in self.requests] + [e.t_s for e in self.engine_steps]
+        times += [e.t_s for e in self.stalls]
         late = [t for t in times if not 0 <= t < self.duration_s]
         if late:
             raise ConfigError(f"scenario {self.name}: an event at {late[0]:g} s lies outside 0 .. duration")
