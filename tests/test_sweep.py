@@ -45,6 +45,7 @@ engine_rpm = [2400.0, 3000.0]
         ("method = 'lhs'\n[factors]\nscenario = ['fig14']\n", ["cases", "lhs needs"]),
         ("[factors]\nscenario = ['fig14']\nrpm = [1.0]\n", ["factors.rpm", "unknown factor"]),
         ("[factors]\nscenario = ['fig14']\nfault = 'all'\n", ["exactly one of scenario or fault"]),
+        ("[factors]\nfault = ['valve stuck']\n", ["factors.fault", "'valve stuck' is not a fault matrix case"]),
         ("[factors]\nscenario = ['fig14']\nengine_rpm = ['fast']\n", ["factors.engine_rpm", "a number"]),
         ("[factors]\nscenario = ['fig14']\npopulation = 0\n", ["factors.population", ">= 1"]),
         ("[factors]\nscenario = ['fig14']\n'electric.K_motor' = {uniform = [1.0]}\n", ["factors.electric.K_motor"]),

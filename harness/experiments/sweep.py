@@ -129,6 +129,13 @@ def _factor(path: Path, name: str, value: Any, known_units: set[str]) -> Factor:
         for v in value:
             if numeric != (isinstance(v, int | float) and not isinstance(v, bool)):
                 raise _fail(path, f"factors.{name}", f"level {v!r} must be {'a number' if numeric else 'a string'}")
+        if name == "fault":
+            from harness.experiments.faultmatrix import CASES
+
+            names = [c.name for c in CASES]
+            unknown = [v for v in value if v not in names]
+            if unknown:
+                raise _fail(path, "factors.fault", f"{unknown[0]!r} is not a fault matrix case ({', '.join(names)})")
         return Factor(name, tuple(value))
     if isinstance(value, dict) and name in known_units | {"engine_rpm", "throttle_pct"}:
         kinds = [k for k in ("uniform", "scale") if k in value]
