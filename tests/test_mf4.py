@@ -34,3 +34,30 @@ def test_wgbench_run_writes_mf4(tmp_path: Path, capsys: pytest.CaptureFixture[st
     with can.LogReader(str(path)) as reader:
         ids = {m.arbitration_id for m in reader}
     assert {0x110, 0x120, 0x210, 0x300, 0x610} <= ids
+
+
+_DEFERRED_RUN = """
+import sys
+from harness.buses import logformats
+logformats.defer_mf4()
+import can
+from harness.cli import main
+hidden = "asammdf" not in sys.modules and logformats.deferred()
+assert main(["run", "fig14", "--log", sys.argv[1]]) == 0
+with can.LogReader(sys.argv[1]) as reader:
+    ids = {m.arbitration_id for m in reader}
+print(hidden, "asammdf" in sys.modules, sorted(ids)[:3])
+"""
+
+
+def test_mf4_works_when_its_import_was_deferred(tmp_path: Path) -> None:
+    """The entry point defers asammdf (start-up); an .mf4 log still records and reads back in that process."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "deferred.mf4"
+    done = subprocess.run(
+        [sys.executable, "-c", _DEFERRED_RUN, str(path)], capture_output=True, text=True, timeout=300, check=False
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.splitlines()[-1] == "True True [272, 288, 512]"

@@ -117,6 +117,26 @@ def test_perf_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert doc["sim"]["frames_per_run"] == pytest.approx(0.2e3 * (2 + 0.6 + 0.06), abs=40)
 
 
+def test_perf_peer_json(capsys: pytest.CaptureFixture[str]) -> None:
+    """The bench beside python-control's loop of the same plant: both ran, and the peer's loop reached its demand."""
+    doc = _doc(capsys, "perf", ["perf", "--peer", "--seconds", "1", "--repeat", "1", "--json"])
+    assert doc["mode"] == "peer" and doc["sim"] is None and doc["startup"] is None
+    peer = doc["peer"]
+    assert len(peer["bench_wall_s"]) == len(peer["peer_wall_s"]) == 1
+    # the demand: 80 % until 0.5 s, then 25 % to the end at 1 s
+    assert peer["peer_final_position_pct"] == pytest.approx(25.0, abs=0.5)
+    assert peer["ratio"] == pytest.approx(peer["bench_realtime_factor_best"] / peer["peer_realtime_factor_best"])
+
+
+def test_perf_startup_json(capsys: pytest.CaptureFixture[str]) -> None:
+    doc = _doc(capsys, "perf", ["perf", "--startup", "--repeat", "1", "--json"])
+    startup = doc["startup"]
+    assert doc["mode"] == "startup" and {"--help", "scenarios", "run no-such-scenario", "perf --help"} <= set(
+        startup["commands_s"]
+    )
+    assert startup["slowest_s"] == max(startup["commands_s"].values()) > startup["interpreter_s"] > 0
+
+
 def test_report_page_is_self_contained(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -250,6 +250,15 @@ def test_scenarios_lists_the_shipped_files(capsys: pytest.CaptureFixture[str]) -
     assert f"scenario files: {shipped_files()[0].parent}" in out
 
 
+def test_the_listing_read_from_the_files_names_the_catalogue() -> None:
+    """``wgbench scenarios`` reads names and descriptions from the files alone: the same as the loaded catalogue."""
+    from harness.experiments.scenario_list import listing
+    from harness.experiments.scenarios import SCENARIOS
+
+    assert listing() == [(name, scenario.description) for name, scenario in SCENARIOS.items()]
+    assert len(listing()) == len(shipped_files()) > 40
+
+
 def test_every_shipped_file_fails_on_a_bound_it_cannot_meet(tmp_path: Path) -> None:
     """The files' bounds are live: fig14 with an impossible settling bound fails."""
     path = tmp_path / "fig14-tight.toml"

@@ -25,6 +25,7 @@ from can.io.sqlite import SqliteWriter
 
 from dbc.errors import ConfigError
 from harness.buses.frames import received_copy, well_typed
+from harness.buses.logformats import mf4_ready
 
 
 class CompleteSqliteWriter(SqliteWriter):
@@ -45,6 +46,7 @@ class CompleteSqliteWriter(SqliteWriter):
 def _writer(path: Path, channel: str) -> can.Listener:
     if path.suffix.lower() == ".db":
         return CompleteSqliteWriter(str(path))
+    mf4_ready(path)
     return can.Logger(str(path), channel=channel)
 
 

@@ -20,6 +20,7 @@ from types import FrameType
 
 from dbc.errors import BenchError
 from harness import native
+from harness.buses import logformats
 
 SUBPARSERS = (
     "scenarios",
@@ -124,6 +125,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(argv: Sequence[str]) -> int:
+    logformats.defer_mf4()  # asammdf (and pandas) only for a command that opens an .mf4
     native.activate()
     args = build_parser().parse_args(argv)
     try:

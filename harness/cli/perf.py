@@ -39,6 +39,17 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         help="python-can interface for the in-process bus (default wgsim)",
     )
     p.add_argument(
+        "--peer",
+        action="store_true",
+        help="instead: the bench beside python-control's bare loop of the same plant (optional dependency "
+        "control), alternating, best of --repeat; prints both real-time factors and their ratio",
+    )
+    p.add_argument(
+        "--startup",
+        action="store_true",
+        help="instead: how long wgbench commands take to start (a new process each, best of --repeat)",
+    )
+    p.add_argument(
         "--realtime",
         action="store_true",
         help="instead: emulator and ECU as processes on a real bus (udp_multicast on lo unless --bus), "
@@ -108,6 +119,17 @@ def _perf(args: argparse.Namespace) -> int:
 
         emit(document("perf", **_perf_json(args, bus, sched)))
         return 0
+    if args.peer:
+        from harness.perf.peer import print_peer_perf
+
+        print_peer_perf(args.seconds, 5 if args.repeat is None else args.repeat)
+        return 0
+    if args.startup:
+        from harness.cli import command_names
+        from harness.perf.startup import print_startup_perf
+
+        print_startup_perf(3 if args.repeat is None else args.repeat, command_names())
+        return 0
     if args.floor:
         from harness.perf.floor import print_floor
 
@@ -135,8 +157,17 @@ def _perf(args: argparse.Namespace) -> int:
 
 def _perf_json(args: argparse.Namespace, bus: BusOptions, sched: Scheduling) -> dict[str, Any]:
     """The ``perf`` document's keys: ``mode`` and the figures of that mode (the others null)."""
-    out: dict[str, Any] = {"mode": "sim", "sim": None, "realtime": None, "floor": None}
-    if args.floor:
+    out: dict[str, Any] = {"mode": "sim", "sim": None, "realtime": None, "floor": None, "peer": None, "startup": None}
+    if args.peer:
+        from harness.perf.peer import peer_perf
+
+        out.update(mode="peer", peer=peer_perf(args.seconds, 5 if args.repeat is None else args.repeat))
+    elif args.startup:
+        from harness.cli import command_names
+        from harness.perf.startup import startup_perf
+
+        out.update(mode="startup", startup=startup_perf(3 if args.repeat is None else args.repeat, command_names()))
+    elif args.floor:
         from dataclasses import asdict
 
         from harness.perf.floor import floor_stages

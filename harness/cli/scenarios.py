@@ -68,12 +68,12 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 
 
 def _scenarios(args: argparse.Namespace) -> int:
-    from harness.experiments.scenario_file import shipped_files
-    from harness.experiments.scenarios import SCENARIOS
+    from harness.experiments.scenario_list import listing, shipped_files
 
-    width = max(len(n) for n in SCENARIOS)
-    for name, scn in SCENARIOS.items():
-        print(f"{name:<{width}}  {scn.description}")
+    rows = listing()  # from the files alone: listing them imports nothing of the bench
+    width = max(len(name) for name, _ in rows)
+    for name, description in rows:
+        print(f"{name:<{width}}  {description}")
     files = shipped_files()
     if files:
         print(f"scenario files: {files[0].parent}  (wgbench run NAME, or a file of your own: wgbench run FILE.toml)")

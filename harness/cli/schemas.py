@@ -188,7 +188,7 @@ _LATENCY = obj({"p50_ms": NUM_OR_NULL, "p99_ms": NUM_OR_NULL, "max_ms": NUM_OR_N
 PERF = envelope(
     "perf",
     {
-        "mode": {"enum": ["sim", "realtime", "floor"]},
+        "mode": {"enum": ["sim", "realtime", "floor", "peer", "startup"]},
         # mode sim
         "sim": {
             "oneOf": [
@@ -238,6 +238,38 @@ PERF = envelope(
                     "type": "object",
                     "additionalProperties": obj({"cpu_pct": NUM, "ticks": INT, "sent": INT, "polled_own_echoes": INT}),
                 },
+            ]
+        },
+        # mode peer: the bench beside python-control's bare loop (harness.perf.peer)
+        "peer": {
+            "oneOf": [
+                {"type": "null"},
+                obj(
+                    {
+                        "seconds": NUM,
+                        "bench_wall_s": array(NUM),
+                        "peer_wall_s": array(NUM),
+                        "bench_realtime_factor_best": NUM,
+                        "peer_realtime_factor_best": NUM,
+                        "ratio": NUM,
+                        "peer_final_position_pct": NUM,
+                    }
+                ),
+            ]
+        },
+        # mode startup: best wall time of each command (harness.perf.startup)
+        "startup": {
+            "oneOf": [
+                {"type": "null"},
+                obj(
+                    {
+                        "repeat": INT,
+                        "interpreter_s": NUM,
+                        "commands_s": {"type": "object", "additionalProperties": NUM},
+                        "slowest": STR,
+                        "slowest_s": NUM,
+                    }
+                ),
             ]
         },
     },

@@ -36,6 +36,7 @@ from dbc.errors import ConfigError
 from ecu.model import Array, continuous_model, zoh
 from emulator.unit import Unit
 from harness.analysis.metrics import model_fit
+from harness.buses.logformats import mf4_ready
 from harness.nodes.params import Model
 from harness.sim import SimBench, run_in_sim_time
 
@@ -291,6 +292,7 @@ def _read_log(
             raise ConfigError(f"{path}: message {msg_name} has no signal {sig!r}")
         by_id.setdefault(msg.frame_id, (msg, []))[1].append((name, sig))
     out: dict[str, tuple[list[float], list[float]]] = {n: ([], []) for n in wanted}
+    mf4_ready(path)
     try:
         reader = can.LogReader(str(path))
     except (OSError, ValueError) as err:

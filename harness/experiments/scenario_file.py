@@ -54,7 +54,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -66,6 +65,7 @@ from ecu.registry import CONTROLLER_PARAMS, DEFAULT_CONTROLLER
 from harness.analysis.metrics import StepSpec
 from harness.experiments.faultfile import fault_case
 from harness.experiments.figures import JUDGE_FIGURES, JUDGES
+from harness.experiments.scenario_list import shipped_files
 from harness.experiments.spec import (
     STALL_NODES,
     DtcBound,
@@ -344,10 +344,3 @@ def load(path: Path | str) -> Scenario:
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path}: not valid TOML: {err}") from None
     return _build(TomlReader(str(path), text), data, path)
-
-
-def shipped_files() -> list[Path]:
-    """The scenario files shipped with the package (``harness/experiments/scenario_files``), by name."""
-    folder = resources.files("harness.experiments") / "scenario_files"
-    with resources.as_file(folder) as path:
-        return sorted(Path(path).glob("*.toml"), key=lambda p: p.stem)

@@ -33,7 +33,8 @@ from dbc.errors import ConfigError
 from ecu.app import EcuConfig
 from harness.analysis.metrics import step_metrics
 from harness.analysis.trace import Trace
-from harness.experiments.catalogue import CATALOGUE, FIG19_STEPS, VACUUM_LAMBDAS, VACUUM_SPECS
+from harness.experiments import catalogue
+from harness.experiments.catalogue import VACUUM_LAMBDAS
 from harness.experiments.figures import AUTOFIND_ACCURACY_PCT, AUTOFIND_TIME_S, SOFT_LANDING_BAND, fault_bounds
 from harness.experiments.spec import (
     AUTOFIND_TIMEOUT_S,
@@ -65,11 +66,9 @@ __all__ = [
     "AUTOFIND_ACCURACY_PCT",
     "AUTOFIND_TIME_S",
     "FIG14_SPEC",
-    "FIG19_STEPS",
     "SCENARIOS",
     "SOFT_LANDING_BAND",
     "VACUUM_LAMBDAS",
-    "VACUUM_SPECS",
     "Check",
     "DtcBound",
     "EngineStep",
@@ -91,16 +90,15 @@ __all__ = [
 ]
 
 
-def _index(scenarios: list[Scenario]) -> dict[str, Scenario]:
-    out: dict[str, Scenario] = {}
-    for scenario in scenarios:
-        if scenario.name in out:
-            raise ConfigError(f"scenario {scenario.name!r} defined twice")
-        out[scenario.name] = scenario
-    return out
+# every shipped scenario by name, each file loaded when its scenario is first asked for
+SCENARIOS: catalogue.Catalogue = catalogue.BY_NAME
 
 
-SCENARIOS: dict[str, Scenario] = _index(CATALOGUE)
+def __getattr__(name: str) -> Any:
+    """The catalogue's constants read from its files (:mod:`harness.experiments.catalogue`), when first used."""
+    if name in ("FIG19_STEPS", "VACUUM_SPECS"):
+        return getattr(catalogue, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def get(name: str | Path) -> Scenario:

@@ -13,12 +13,17 @@ from harness.sim import SimBench, run_in_sim_time
 
 
 def sim_run(seconds: float, interface: str = "wgsim") -> tuple[float, int]:
-    """Run the simulated-time bench for ``seconds`` of bench time; (wall s, frames sent)."""
+    """Run the simulated-time bench for ``seconds`` of bench time; (wall s, frames sent).
+
+    Nothing is left out: the three nodes, every frame on the python-can bus
+    with E2E, and the recording every scenario run keeps (the frames in
+    memory, as a scenario's judge reads them).
+    """
     default_codec()  # load the DBC outside the timed part ...
     EcuApp(EcuConfig())  # ... and the controller design's imports (scipy, loaded on first use)
 
     async def main() -> int:
-        async with SimBench(seed=1, start_pct=80.0, keep_frames=False, interface=interface) as bench:
+        async with SimBench(seed=1, start_pct=80.0, keep_frames=True, interface=interface) as bench:
             bench.demand(80.0)
             t = 0.0
             k = 0
