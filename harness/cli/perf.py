@@ -80,7 +80,8 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         },
     )
     add_output_arguments(p)
-    p.set_defaults(handler=_perf)
+    # every command of the parser (the start-up benchmark times each one's --help), read when it runs
+    p.set_defaults(handler=_perf, commands=lambda: list(subparsers.choices))
 
     help_text = (
         "benchmark: the real-time bench for MINUTES beside LOAD busy-loop processes; prints confirmed and "
@@ -125,10 +126,9 @@ def _perf(args: argparse.Namespace) -> int:
         print_peer_perf(args.seconds, 5 if args.repeat is None else args.repeat)
         return 0
     if args.startup:
-        from harness.cli import command_names
         from harness.perf.startup import print_startup_perf
 
-        print_startup_perf(3 if args.repeat is None else args.repeat, command_names())
+        print_startup_perf(3 if args.repeat is None else args.repeat, args.commands())
         return 0
     if args.floor:
         from harness.perf.floor import print_floor
@@ -163,10 +163,9 @@ def _perf_json(args: argparse.Namespace, bus: BusOptions, sched: Scheduling) -> 
 
         out.update(mode="peer", peer=peer_perf(args.seconds, 5 if args.repeat is None else args.repeat))
     elif args.startup:
-        from harness.cli import command_names
         from harness.perf.startup import startup_perf
 
-        out.update(mode="startup", startup=startup_perf(3 if args.repeat is None else args.repeat, command_names()))
+        out.update(mode="startup", startup=startup_perf(3 if args.repeat is None else args.repeat, args.commands()))
     elif args.floor:
         from dataclasses import asdict
 
