@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test bench bench-realtime lint clean calibration mutation
+.PHONY: setup demo test test-soak bench bench-realtime lint clean calibration mutation
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,9 +22,14 @@ setup: $(STAMP)
 demo: setup
 	$(VENV)/bin/wgbench demo --out out
 
-## test: the whole test suite, on every core (pytest-xdist; the tests on udp_multicast buses on one worker)
+## test: the test suite on every core (pytest-xdist; the tests on udp_multicast buses on one worker), all but
+## the long simulated soaks (marker soak: make test-soak; CI runs both)
 test: setup
-	$(PY) -m pytest -n auto --dist loadgroup
+	$(PY) -m pytest -n auto --dist loadgroup -m "not soak"
+
+## test-soak: the long simulated soaks (15 minutes of nominal running at four operating points: no false DTC)
+test-soak: setup
+	$(PY) -m pytest -n auto -m soak
 
 ## bench: benchmarks that print figures
 bench: setup

@@ -23,6 +23,8 @@ Without the call everything runs pure Python, with the same results.  A
 hot-path module imported (pure) before :func:`activate` makes it refuse,
 since the two must not be mixed; :func:`status` then names that module.
 
+It also keeps each bench process to one BLAS thread (:func:`single_threaded_blas`).
+
 This module imports nothing of the bench, so the build script can load it
 on its own and it can run before any bench module is imported.
 """
@@ -225,3 +227,39 @@ def compiled_modules() -> list[str]:
         if file.endswith(ext_suffix()):
             out.append(name)
     return out
+
+
+# --- one BLAS thread per bench process -----------------------------------------------------------------
+#
+# One BLAS thread per bench process.
+#
+# The bench's matrices are small (the controller design's 2x2 to 4x4, the
+# identification's simulations): there OpenBLAS's thread pool only costs.
+# Measured on this 2-core machine (scipy 1.17, its OpenBLAS with 2 threads):
+# ``scipy.linalg.expm`` of a 3x3 matrix 7.8 ms of CPU per call with the
+# pool, 20 us with one thread; ``wgbench identify --log`` 10.9 s against
+# 2.7 s, ``wgbench run fig14`` 2.1 s against 1.3 s.  Each bench process
+# also shares its cores with the others (nodes, sweep workers, test workers),
+# which a spinning pool would take from them.
+#
+# :func:`single_threaded_blas` is called first by the entry points (``wgbench``,
+# the pytest plugin, a sweep's worker): before numpy is loaded it sets the
+# thread-count variables OpenBLAS, OpenMP and MKL read at load (inherited by
+# every child process), unless the user set them; once numpy is loaded it
+# limits the loaded libraries with threadpoolctl instead.  A user's own
+# setting wins: to give BLAS more threads, set ``OPENBLAS_NUM_THREADS``.
+
+BLAS_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+_blas_limits: list[object] = []  # threadpoolctl's limiter, kept for the life of the process
+
+
+def single_threaded_blas() -> None:
+    """One BLAS thread in this process and its children, unless the environment says otherwise."""
+    if any(var in os.environ for var in BLAS_VARIABLES):
+        return  # the user's (or a parent bench process's) choice
+    for var in BLAS_VARIABLES:
+        os.environ[var] = "1"
+    if "numpy" in sys.modules and not _blas_limits:  # loaded already: its BLAS read the variables before
+        from threadpoolctl import threadpool_limits
+
+        _blas_limits.append(threadpool_limits(limits=1, user_api="blas"))

@@ -75,6 +75,7 @@ async def test_dtc_frames_carry_the_iso_status_and_clear_on_request() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.soak
 @pytest.mark.asyncio
 @pytest.mark.parametrize(("rpm", "throttle"), [(1500.0, 15.0), (2400.0, 25.0), (3000.0, 25.0), (4500.0, 60.0)])
 async def test_no_false_dtc_in_15_minutes_of_nominal_running(rpm: float, throttle: float) -> None:

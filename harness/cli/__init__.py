@@ -125,6 +125,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(argv: Sequence[str]) -> int:
+    native.single_threaded_blas()  # before numpy loads: small matrices, and cores shared with the other processes
     logformats.defer_mf4()  # asammdf (and pandas) only for a command that opens an .mf4
     native.activate()
     args = build_parser().parse_args(argv)

@@ -137,4 +137,5 @@ def run_and_keep(case: dict[str, Any], out: str) -> dict[str, Any]:
 def run_chunk(cases: list[dict[str, Any]], out: str) -> list[dict[str, Any]]:
     """:func:`run_and_keep` for several cases: one task of a sweep's worker (fewer, longer tasks keep
     the scheduler's share of the two cores small)."""
+    native.single_threaded_blas()  # a worker of a cluster the bench did not start may have BLAS's default pool
     return [run_and_keep(case, out) for case in cases]
