@@ -39,21 +39,69 @@ with a wrong one, or outside the freshness window is ``WRONG_MAC``: counted
 (``RxCounters.auth_failed``) and dropped before its alive counter is looked
 at, so forged frames cannot disturb the receiver's sequence.  Any other
 length is ``WRONG_LENGTH`` as without a key.
+
+**A separate authenticator** (:class:`Authenticator`) for a message without
+a spare byte (HIL_FaultInject, 8 bytes): a message of its own (DBC attribute
+``SecOC_AuthenticPduId`` names the message it authenticates: HIL_FaultAuth),
+sent right after it, as AUTOSAR SecOC's cryptographic PDU beside the
+authentic one.  Its 8 bytes: E2E as every message (byte 0 CRC, bits 8-11
+its alive counter), bits 12-15 the alive counter of the frame it
+authenticates (the message link), byte 2 the low 8 bits of the freshness
+value, bytes 3-7 the first 5 bytes of
+
+    AES-CMAC(key, Data ID of the authenticated message || its 8 bytes || freshness (8 bytes, big-endian))
+
+The freshness is the same millisecond time stamp, but with its low bits
+sent: the receiver takes the one value of its window (now - PAST_MS ... now
++ FUTURE_MS, 254 values) with those bits, so a frame costs one MAC and a
+forgery passes by chance once in 2**40 (10**12).  The sender's step queues
+the authenticator with zeros in those fields, and :meth:`SecOc.protect`
+fills in link, freshness and MAC (and the CRC again) from the authenticated
+frame it sent last, at transmission, where the freshness clock is.  The
+receive side, which holds the authenticated frame until its authenticator
+comes, is :class:`dbc.secauth.PairedReceiver`.
 """
 
 from __future__ import annotations
 
 import binascii
 import hmac
+from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from dbc.e2e import e2e_crc
 from dbc.errors import ConfigError
 
 PAST_MS = 250  # a frame older than this no longer verifies (host stalls of 100 ms were seen on a loaded 2-core VM)
 FUTURE_MS = 3  # a sender's freshness may run this far ahead (ticks that bunch after a late one: frames in one ms)
 TRIES_PER_POLL = 1000  # MACs one poll may compute (about 0.5 ms); the bus port renews it before each
 KEY_BYTES = (16, 24, 32)  # AES-128, -192, -256
+AUTHENTICATOR_LENGTH = 8  # a separate authenticator's frame (HIL_FaultAuth)
+AUTHENTICATOR_MAC_BYTES = 5  # its MAC: 40 bits, bytes 3..7
+FRESHNESS_LOW_BITS = 8  # the freshness bits it carries: 256 values cover the window of PAST_MS + FUTURE_MS + 1
+PAIR_S = 0.1  # an authenticated frame waits this long (the receiver's time) for its separate authenticator
+
+if PAST_MS + FUTURE_MS + 1 > 1 << FRESHNESS_LOW_BITS:
+    raise ConfigError("the freshness window must fit the freshness bits a separate authenticator carries")
+
+
+@dataclass(frozen=True)
+class Authenticator:
+    """A separate authenticator message (the cryptographic PDU) and the message it authenticates (the authentic PDU).
+
+    ``frame_id``/``data_id`` the authenticator's own (HIL_FaultAuth), ``authentic_id``/``authentic_data_id``/
+    ``authentic_length`` those of the message it authenticates (HIL_FaultInject); the layout is the module's.
+    """
+
+    name: str
+    frame_id: int
+    data_id: int
+    authentic_name: str
+    authentic_id: int
+    authentic_data_id: int
+    authentic_length: int
 
 
 def load_key(path: Path | str) -> bytes:
@@ -76,10 +124,16 @@ def load_key(path: Path | str) -> bytes:
 class SecOc:
     """One node's secured send and receive side: its own freshness state per message, one key.
 
-    ``secured`` maps a frame ID to ``(data_id, pdu_length, auth_bytes)``.
+    ``secured`` maps a frame ID to ``(data_id, pdu_length, auth_bytes)``; ``authenticators`` are the separate
+    authenticators (:func:`dbc.secauth.authenticators` reads them from the DBC).
     """
 
-    def __init__(self, key: bytes, secured: dict[int, tuple[int, int, int]]) -> None:
+    def __init__(
+        self,
+        key: bytes,
+        secured: dict[int, tuple[int, int, int]],
+        authenticators: Iterable[Authenticator] = (),
+    ) -> None:
         if len(key) not in KEY_BYTES:
             raise ConfigError("SecOC key: 16, 24 or 32 bytes")
         # imported here: a bench without a key does not load the cryptography package
@@ -88,6 +142,10 @@ class SecOc:
 
         self._base: Any = CMAC(algorithms.AES(key))  # copied per frame: the key schedule is done once
         self.secured = dict(secured)
+        self.authenticators = {a.frame_id: a for a in authenticators}  # by the authenticator's ID
+        self.authentic = {a.authentic_id: a for a in self.authenticators.values()}  # by the authenticated ID
+        self._linked = frozenset(self.authenticators) | frozenset(self.authentic)  # both: one look-up per frame sent
+        self._last_authentic: dict[int, bytes] = {}  # send side: the authenticated frame sent last, by its ID
         self._tx_fv: dict[int, int] = {}
         self._rx_fv: dict[int, int] = {}
         self.tries = 0  # MACs computed on receive (a forged frame costs up to the window's width)
@@ -103,14 +161,61 @@ class SecOc:
         """The secured PDU of ``data`` sent at ``now_ms``; other IDs and lengths as they are (a fault may
         send a frame of the wrong length: the receiver judges it as without a key)."""
         entry = self.secured.get(frame_id)
-        if entry is None or len(data) != entry[1]:
+        if entry is None:
+            return self._protect_linked(frame_id, data, now_ms) if frame_id in self._linked else data
+        if len(data) != entry[1]:
             return data
         data_id, _, n = entry
+        return bytes(data) + self.mac(data_id, data, self._next_fv(frame_id, now_ms))[:n]
+
+    def _next_fv(self, frame_id: int, now_ms: int) -> int:
+        """The freshness of a frame sent at ``now_ms``: the millisecond, strictly increasing per message."""
         fv = self._tx_fv.get(frame_id, -1) + 1
         if now_ms > fv:
             fv = now_ms
         self._tx_fv[frame_id] = fv
-        return bytes(data) + self.mac(data_id, data, fv)[:n]
+        return fv
+
+    def _protect_linked(self, frame_id: int, data: bytes | bytearray, now_ms: int) -> bytes | bytearray:
+        """An authenticated frame goes as it is and is remembered; its authenticator gets link, freshness, MAC."""
+        if frame_id in self.authentic:
+            self._last_authentic[frame_id] = bytes(data)
+            return data
+        auth = self.authenticators[frame_id]
+        pdu = self._last_authentic.pop(auth.authentic_id, None)
+        if pdu is None or len(data) != AUTHENTICATOR_LENGTH:
+            return data  # nothing sent to authenticate (or a fault's length): as the step made it
+        fv = self._next_fv(frame_id, now_ms)
+        out = bytearray(data)
+        out[1] = (out[1] & 0x0F) | ((pdu[1] & 0x0F) << 4)  # the link: the authenticated frame's alive counter
+        out[2] = fv & 0xFF
+        out[3:8] = self.mac(auth.authentic_data_id, pdu, fv)[:AUTHENTICATOR_MAC_BYTES]
+        out[0] = e2e_crc(auth.data_id, out)
+        return out
+
+    def check_authenticator(self, frame_id: int, data: bytes | bytearray, pdu: bytes, now_ms: int) -> bool:
+        """Whether ``data``, a frame on separate authenticator ``frame_id`` received at ``now_ms``, authenticates
+        ``pdu`` (the authenticated frame it follows): link, a fresh freshness value, MAC.  Costs one MAC at most."""
+        auth = self.authenticators[frame_id]
+        if len(data) != AUTHENTICATOR_LENGTH or len(pdu) != auth.authentic_length:
+            return False
+        if data[1] >> 4 != pdu[1] & 0x0F:
+            return False  # not the frame it is linked to
+        # the newest value up to now + FUTURE_MS with the low bits sent: the window's only one, if it is in it
+        top = now_ms + FUTURE_MS
+        fv = top - ((top - data[2]) & ((1 << FRESHNESS_LOW_BITS) - 1))
+        last = self._rx_fv.get(frame_id)
+        if fv < now_ms - PAST_MS or fv < 0 or (last is not None and fv <= last):
+            return False  # stale, or not after the last one accepted: a replay
+        if self.budget <= 0:
+            return False
+        self.budget -= 1
+        self.tries += 1
+        tag = self.mac(auth.authentic_data_id, pdu, fv)[:AUTHENTICATOR_MAC_BYTES]
+        if not hmac.compare_digest(tag, bytes(data[3:8])):
+            return False
+        self._rx_fv[frame_id] = fv
+        return True
 
     def verify(self, frame_id: int, data: bytes | bytearray, now_ms: int) -> bytes | bytearray | None:
         """The authentic PDU of a received frame, None if it does not verify (WRONG_MAC); a frame of
