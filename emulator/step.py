@@ -8,7 +8,11 @@ arriving at the step that sees them (a real actuator samples its input too).
 
 Faults (:mod:`emulator.faults`) act at three places: the sensor voltage
 before the ADC, the actuator model's hooks, and the frames sent.  When
-nothing is injected the step skips the injector entirely.
+nothing is injected the step skips the injector entirely.  With a key
+(``authenticated``) a fault request is held until its separate
+authenticator, HIL_FaultAuth, is delivered: the bus port's
+:class:`dbc.secauth.PairedReceiver` delivers it only when it verifies for
+the last HIL_FaultInject, and counts the requests it leaves unauthenticated.
 
 :data:`INPUTS` says, as data, which DBC signals drive which model input.
 """
@@ -16,7 +20,7 @@ nothing is injected the step skips the injector entirely.
 from __future__ import annotations
 
 import random
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import ClassVar
 
 from dbc.codec import Codec, Decoded
@@ -29,7 +33,7 @@ from emulator.registry import make_actuator
 from emulator.sensor import PositionSensor
 from emulator.unit import Unit
 
-RX = ("WG_Command", "HIL_EngineCmd", "HIL_FaultInject")
+RX = ("WG_Command", "HIL_EngineCmd", "HIL_FaultInject", "HIL_FaultAuth")
 TX = ("WG_Feedback", "ENG_Status", "HIL_Truth", "HIL_TruthAux", "HIL_FaultStatus", "ACT_LoopStats")
 
 # DBC signal -> model input, per received message
@@ -47,6 +51,8 @@ INPUTS: dict[str, dict[str, str]] = {
         "Fault_Param": "faults.request(param)",
         "Fault_Duration": "faults.request(duration_s) x 1e-3",
     },
+    # with a key: the held request goes to faults.request when its authenticator is delivered
+    "HIL_FaultAuth": {"FaultAuth_Link": "held request's alive counter (check)"},
 }
 
 
@@ -107,6 +113,7 @@ class EmulatorStep:
         theta0: float | None = None,
         engine: Engine | None = None,
         fault_injection: bool = False,
+        authenticated: bool = False,
     ) -> None:
         self.unit = unit
         self.kind = actuator
@@ -116,6 +123,8 @@ class EmulatorStep:
         self.engine = engine or Engine()
         self.fault_injection = fault_injection
         self.faults = FaultInjector(fault_injection, random.Random(f"faults-{noise_seed}"))
+        self.authenticated = authenticated  # a key: a fault request waits for its HIL_FaultAuth
+        self._held: Decoded | None = None  # the fault request waiting for it
         self.out = Transmitter(codec, TX)
         self._feedback_data_id = codec.spec("WG_Feedback").data_id
         self._faults_applied = False
@@ -154,14 +163,15 @@ class EmulatorStep:
                 except ConfigError:  # in the DBC's range, beyond the engine's: counted, not obeyed
                     rx.counters("HIL_EngineCmd").refused += 1
             elif frame.name == "HIL_FaultInject":
-                self.faults.request(
-                    now,
-                    int(sig["Fault_Action"]),
-                    int(sig["Fault_Id"]),
-                    int(sig["Fault_Mode"]),
-                    sig["Fault_Param"],
-                    sig["Fault_Duration"] / 1000.0,
-                )
+                if self.authenticated:
+                    self._held = frame  # a request that waited for nothing is the port's to count
+                else:
+                    self._request(now, sig)
+            elif frame.name == "HIL_FaultAuth":
+                held = self._held
+                if held is not None and self.authenticated and int(sig["FaultAuth_Link"]) == held.counter:
+                    self._held = None
+                    self._request(now, held.signals)
         faults = self.faults
         if faults.active or self._faults_applied:
             faults.expire(now)
@@ -254,3 +264,14 @@ class EmulatorStep:
             )
             out.send("ACT_LoopStats", loop_stats_values("ActLoop", loop))
         return out.take()
+
+    def _request(self, now: float, sig: Mapping[str, float]) -> None:
+        """Hand a HIL_FaultInject request to the injector (which accepts or refuses it)."""
+        self.faults.request(
+            now,
+            int(sig["Fault_Action"]),
+            int(sig["Fault_Id"]),
+            int(sig["Fault_Mode"]),
+            sig["Fault_Param"],
+            sig["Fault_Duration"] / 1000.0,
+        )

@@ -148,9 +148,10 @@ class SimBench:
             theta0=self._theta0,
             engine=engine,
             fault_injection=self.fault_injection,
+            authenticated=self.key is not None,
         )
         self.ecu = wiring.ecu_step(codec, self.ecu_config)
-        self.vehicle = wiring.vehicle_step(codec)
+        self.vehicle = wiring.vehicle_step(codec, authenticated=self.key is not None)
         self.vehicle.set_engine(*self._engine0)
         taps = {"vehicle": self.recorder.on_frame}  # a port's tap sees only frames its drain checked
         self.nodes = {

@@ -2,7 +2,10 @@
 
 Every 10 ms its step sends WG_Demand with the current demand; HIL_EngineCmd
 goes out on every change of the operating point and every 100 ms; fault
-requests (HIL_FaultInject) go out with the next step.  It keeps the latest
+requests (HIL_FaultInject) go out with the next step, with a key
+(``authenticated``) each followed by its separate authenticator
+HIL_FaultAuth, whose link, freshness and MAC the bus port's SecOC fills in
+as it sends it (:mod:`dbc.secoc`).  It keeps the latest
 values of every message it receives (:attr:`VehicleStep.latest`).  Its bus
 port hands every frame it sees or sends to the recorder
 (:class:`harness.analysis.recording.Recorder`).
@@ -31,7 +34,9 @@ RX = (
     "HIL_FaultStatus",
     "ACT_LoopStats",
 )
-TX = ("WG_Demand", "HIL_EngineCmd", "HIL_FaultInject")
+TX = ("WG_Demand", "HIL_EngineCmd", "HIL_FaultInject", "HIL_FaultAuth")
+# HIL_FaultAuth as the step queues it: the sender's SecOC writes link, freshness and MAC at transmission
+AUTH_SLOT = {"FaultAuth_Link": 0, "FaultAuth_Freshness": 0, "FaultAuth_Mac": 0}
 
 
 class VehicleStep:
@@ -42,8 +47,9 @@ class VehicleStep:
     rx = RX
     tx = TX
 
-    def __init__(self, codec: Codec) -> None:
+    def __init__(self, codec: Codec, authenticated: bool = False) -> None:
         self.out = Transmitter(codec, TX)
+        self.authenticated = authenticated  # a key: each fault request is followed by its HIL_FaultAuth
         self.demand_mode: int = DemandMode.STANDBY
         self.demand_pct = 0.0
         self.demand_duty_pct = 50.0
@@ -125,6 +131,8 @@ class VehicleStep:
         self.request = DemandRequest.NONE
         for values in self._faults:
             out.send("HIL_FaultInject", values)
+            if self.authenticated:
+                out.send("HIL_FaultAuth", AUTH_SLOT)
         self._faults.clear()
         if self._engine is not None and (self._engine_dirty or due(k_prev, k, 10)):
             speed, throttle, ramp = self._engine

@@ -26,8 +26,9 @@ from collections.abc import Callable
 
 import can
 
-from dbc.codec import Codec
-from dbc.secoc import SecOc
+from dbc.codec import Codec, Receiver
+from dbc.errors import ConfigError
+from dbc.secauth import PairedReceiver, secoc_for
 from dbc.step import Step
 from ecu.step import EcuStep
 from emulator.step import EmulatorStep
@@ -68,9 +69,20 @@ def port_for(
     realtime: bool = False,
 ) -> BusPort:
     """The bus port of ``step``: its receive and transmit sets, ``tap`` on every frame, an optional receiver;
-    with ``key`` its secured messages are authenticated (:mod:`dbc.secoc`, a SecOC state of its own)."""
-    secoc = SecOc(key, codec.secured()) if key is not None else None
-    return BusPort(
+    with ``key`` its secured messages are authenticated (:mod:`dbc.secoc`, a SecOC state of its own), and
+    the separate authenticators it receives verified by a :class:`~dbc.secauth.PairedReceiver`.
+
+    A step that sends or acts on separate authenticators says so (``authenticated``, the emulator's and
+    the vehicle side's); it must agree with ``key``, or a keyed emulator would act on requests unverified.
+    """
+    authenticated = getattr(step, "authenticated", None)
+    if authenticated is not None and authenticated != (key is not None):
+        raise ConfigError(f"{step.name}: authenticated={authenticated} but {'no ' if key is None else ''}key given")
+    secoc = secoc_for(codec, key) if key is not None else None
+    paired: PairedReceiver | None = None
+    if secoc is not None and receiver is None and any(codec.frame_id(n) in secoc.authenticators for n in step.rx):
+        receiver = paired = PairedReceiver(Receiver(codec, step.rx, secoc=secoc), secoc)
+    port = BusPort(
         bus,
         codec,
         step.rx,
@@ -81,6 +93,9 @@ def port_for(
         secoc=secoc,
         freshness_clock=time.monotonic if realtime else None,  # one host's processes share CLOCK_MONOTONIC
     )
+    if paired is not None:
+        paired.stats = port.stats  # requests left unauthenticated count with the port's receive counters
+    return port
 
 
 def node_for(

@@ -78,7 +78,12 @@ def build_emulator(
     def build(clock: Clock, bus: can.BusABC) -> Node:
         codec = default_codec()
         step = wiring.emulator_step(
-            codec, unit, actuator=actuator, noise_seed=seed or 0, fault_injection=fault_injection
+            codec,
+            unit,
+            actuator=actuator,
+            noise_seed=seed or 0,
+            fault_injection=fault_injection,
+            authenticated=key is not None,
         )
         return wiring.node_for(step, clock, bus, codec, realtime=True, key=key)
 
@@ -111,11 +116,13 @@ def build_ecu(
 
 
 def build_vehicle(tap: Callable[[can.Message], None] | None = None, key: bytes | None = None) -> NodeBuilder:
-    """Builder of the vehicle-side node (demand, engine operating point); ``key``: authenticated WG_Demand."""
+    """Builder of the vehicle-side node (demand, engine operating point); ``key``: authenticated WG_Demand, and
+    fault requests followed by their authenticator."""
 
     def build(clock: Clock, bus: can.BusABC) -> Node:
         codec = default_codec()
-        return wiring.node_for(wiring.vehicle_step(codec), clock, bus, codec, realtime=True, tap=tap, key=key)
+        step = wiring.vehicle_step(codec, authenticated=key is not None)
+        return wiring.node_for(step, clock, bus, codec, realtime=True, tap=tap, key=key)
 
     return build
 
