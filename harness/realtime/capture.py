@@ -16,11 +16,16 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
 import can
 
 from harness.analysis.recording import Recorder
 from harness.buses.factory import open_bus, parse_bus
+from harness.buses.frames import well_typed
+
+if TYPE_CHECKING:  # loaded only with a key: a recorder without one does not load the DBC
+    from harness.realtime.maccheck import MacCheck
 
 BATCH_S = 0.01
 
@@ -56,6 +61,7 @@ class DrainStats:
     frames: int = 0
     bad: int = 0  # datagrams the interface could not turn into a frame
     not_recorded: int = 0  # frames the log could not hold (ill-typed, or a value its format cannot store)
+    mac: MacCheck | None = None  # with a key: what failed verification (the frames are recorded all the same)
 
 
 def drain(
@@ -102,14 +108,46 @@ def log_channel_name(bus_spec: str | None) -> str:
 
 
 def record(
-    path: Path, bus_spec: str | None, *, duration_s: float | None = None, allow_lan_multicast: bool = False
+    path: Path,
+    bus_spec: str | None,
+    *,
+    duration_s: float | None = None,
+    allow_lan_multicast: bool = False,
+    key: bytes | None = None,
 ) -> DrainStats:
-    """``wgbench record``: every frame on the bus into ``path`` (format by extension)."""
+    """``wgbench record``: every frame on the bus into ``path`` (format by extension); with ``key`` the
+    authenticated frames are verified as well (:class:`~harness.realtime.maccheck.MacCheck`, in ``stats.mac``),
+    and recorded whatever the verdict, as they were on the bus."""
     bus = open_bus(bus_spec, allow_lan_multicast=allow_lan_multicast)
     try:
         with Recorder(path, channel=log_channel_name(bus_spec), keep=False) as recorder, stop_on_signals() as flag:
-            stats = drain(bus, recorder.on_message, flag, duration_s, tick=recorder.check)  # a write error ends it
+            handle: Callable[[can.Message], None] = recorder.on_message
+            check = None
+            if key is not None:
+                from dbc.codec import default_codec
+                from harness.realtime.maccheck import MacCheck
+
+                check = MacCheck(default_codec(), key)
+                handle = _checked(recorder.on_message, check)
+            stats = drain(bus, handle, flag, duration_s, tick=recorder.check)  # a write error ends it
             stats.not_recorded = recorder.ill_typed + recorder.unwritable
+            stats.mac = check
             return stats
     finally:
         bus.shutdown()
+
+
+def _checked(record_frame: Callable[[can.Message], None], check: MacCheck) -> Callable[[can.Message], None]:
+    """``record_frame``, and the MAC check of each authenticated frame after it."""
+    ids = check.ids
+
+    def handle(msg: can.Message) -> None:
+        record_frame(msg)
+        if (
+            well_typed(msg)
+            and msg.arbitration_id in ids
+            and not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd)
+        ):
+            check.decode(msg.timestamp, msg.arbitration_id, msg.data)
+
+    return handle

@@ -5,12 +5,19 @@ What ``cantools monitor`` shows, but it works on every python-can interface
 status of the last frame, frames lost (alive-counter gaps), CRC errors.
 :class:`SignalTable` is the pure part (frames in, table text out); the
 loop around it redraws a terminal or, with a duration, prints once.
+
+Without a key a secured PDU (a bench with ``--key``) is shown with its MAC
+unchecked.  With the bench key (``--key FILE``) every authenticated frame is
+verified (:class:`~harness.realtime.maccheck.MacCheck`): a frame that fails
+is shown as ``E2E WRONG_MAC`` and counted (``mac failed`` on its message's
+line, and a last line with the totals); its values are not taken.
 """
 
 from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TextIO
 
@@ -24,6 +31,7 @@ from dbc.rxstats import RxCounters
 from harness.buses.factory import open_bus
 from harness.buses.frames import well_typed
 from harness.realtime.capture import drain, stop_on_signals
+from harness.realtime.maccheck import MacCheck
 
 CLEAR = "\x1b[H\x1b[2J"
 
@@ -49,10 +57,20 @@ class MessageView:
 
 
 class SignalTable:
-    """Latest value of every signal of every message seen, with E2E counts."""
+    """Latest value of every signal of every message seen, with E2E counts; with ``key`` MACs verified too.
 
-    def __init__(self, codec: Codec | None = None) -> None:
+    ``clock``: the freshness time base of the MAC check (:class:`~harness.realtime.maccheck.MacCheck`;
+    None: the frames' timestamps).
+    """
+
+    def __init__(
+        self,
+        codec: Codec | None = None,
+        key: bytes | None = None,
+        clock: Callable[[], float] | None = time.monotonic,
+    ) -> None:
         self.codec = codec or default_codec()
+        self.mac = MacCheck(self.codec, key, clock) if key is not None else None
         self.receiver = Receiver(self.codec)
         self.views: dict[int, MessageView] = {}
         self.unknown: dict[int, int] = {}
@@ -69,9 +87,12 @@ class SignalTable:
             view = self.views[frame_id] = MessageView(spec.name, frame_id, t_first=t)
         view.count += 1
         view.t_last = t
-        if spec.auth_bytes and len(data) == spec.length + spec.auth_bytes:
-            data = data[: spec.length]  # a secured PDU (a bench with --key): shown, its MAC not checked
-        decoded = self.receiver.decode(frame_id, data)
+        if self.mac is not None:
+            decoded = self.mac.decode(t, frame_id, data)
+        else:
+            if spec.auth_bytes and len(data) == spec.length + spec.auth_bytes:
+                data = data[: spec.length]  # a secured PDU (a bench with --key): shown, its MAC not checked
+            decoded = self.receiver.decode(frame_id, data)
         view.status = decoded.status
         view.counters.count(decoded.status, decoded.lost)
         if decoded.status is E2EStatus.OK:
@@ -98,9 +119,11 @@ class SignalTable:
             view = self.views[fid]
             c = view.counters
             status = view.status.value if view.status is not None else "-"
+            mac = self.mac
+            mac_text = f"  mac failed {mac.failed(view.name)}" if mac is not None and fid in mac.ids else ""
             lines.append(
                 f"{view.name} (0x{fid:03X})  {view.count} frames  {view.rate_hz:7.1f} Hz  E2E {status}  "
-                f"lost {c.lost}  crc {c.crc_errors}  repeated {c.repeated}  sequence {c.sequence_errors}"
+                f"lost {c.lost}  crc {c.crc_errors}  repeated {c.repeated}  sequence {c.sequence_errors}{mac_text}"
             )
             message = self.codec.spec(view.name).message
             for sig in message.signals:
@@ -113,6 +136,8 @@ class SignalTable:
             lines.append(f"error/remote/extended or ill-typed frames: {self.malformed}")
         if not lines:
             lines.append("no frames yet")
+        if self.mac is not None:
+            lines.append(self.mac.summary())
         return "\n".join(lines)
 
     @staticmethod
@@ -138,11 +163,15 @@ def monitor(
     *,
     duration_s: float | None = None,
     refresh_s: float = 0.25,
-    out: TextIO = sys.stdout,
+    out: TextIO | None = None,
     allow_lan_multicast: bool = False,
+    key: bytes | None = None,
 ) -> SignalTable:
-    """Show the table: redrawn every ``refresh_s`` until Ctrl-C, or printed once after ``duration_s``."""
-    table = SignalTable()
+    """Show the table on ``out`` (None: the current ``sys.stdout``): redrawn every ``refresh_s`` until Ctrl-C,
+    or printed once after ``duration_s``; ``key``: verify the authenticated frames (their freshness on this
+    host's CLOCK_MONOTONIC)."""
+    stream = out if out is not None else sys.stdout
+    table = SignalTable(key=key)
     bus = open_bus(bus_spec, allow_lan_multicast=allow_lan_multicast)
     last = [0.0]
 
@@ -150,8 +179,8 @@ def monitor(
         now = time.monotonic()
         if now - last[0] >= refresh_s:
             last[0] = now
-            out.write(CLEAR + table.render() + "\n")
-            out.flush()
+            stream.write(CLEAR + table.render() + "\n")
+            stream.flush()
 
     try:
         with stop_on_signals() as flag:
@@ -159,8 +188,8 @@ def monitor(
     finally:
         bus.shutdown()
     if duration_s is not None:
-        out.write(table.render() + "\n")
-        out.flush()
+        stream.write(table.render() + "\n")
+        stream.flush()
     return table
 
 
