@@ -169,3 +169,62 @@ def test_with_a_key_a_forging_process_is_rejected_and_control_holds(loopback_mul
     assert emulator["repeated"] == 0 and emulator["sequence_errors"] == 0, emulator
     ecu = json.loads(stats["ecu"].read_text())["rx"]
     assert ecu["_other"]["foreign"] == forged["sent"] and ecu["WG_Feedback"]["auth_failed"] == 0, ecu
+
+
+def test_with_a_key_fault_requests_across_processes_need_their_authenticator(
+    loopback_multicast: None, tmp_path: Path
+) -> None:
+    """Keyed emulator (with fault injection), ECU, demand and ``record --key`` as processes; this process
+    sends a bare forged HIL_FaultInject, then a genuine one with its HIL_FaultAuth (this host's clock)."""
+    from dbc.secauth import secoc_for
+    from dbc.secoc import load_key
+    from dbc.values import FaultAction, FaultId
+    from harness.nodes.vehicle import AUTH_SLOT
+
+    spec = f"udp_multicast:{buses.TEST_GROUP},port={next(_port)}"
+    key = tmp_path / "bench.key"
+    key.write_text("000102030405060708090a0b0c0d0e0f\n")
+    procs = Procs(tmp_path)
+    stats = tmp_path / "emulator.json"
+    keyed = ["--bus", spec, "--seed", str(SEED), "--key", str(key)]
+    procs.start("emulator", "emulator", *keyed, "--fault-injection", "--stats-out", str(stats))
+    procs.start("ecu", "ecu", *keyed)
+    procs.start("demand", "demand", "60", "--bus", spec, "--rpm", "2400", "--duration", "60", "--key", str(key))
+    procs.start("record", "record", str(tmp_path / "keyed.log"), "--bus", spec, "--key", str(key))
+    listener = Listener(spec)
+    codec = default_codec()
+    inject_id, auth_id = codec.frame_id("HIL_FaultInject"), codec.frame_id("HIL_FaultAuth")
+    sender = buses.open_bus(spec)
+
+    def send(fid: int, data: bytes | bytearray) -> None:
+        sender.send(can.Message(arbitration_id=fid, data=bytes(data), is_extended_id=False))
+
+    try:
+        _wait_controlling(listener, procs)
+        offset = {"Fault_Action": int(FaultAction.INJECT), "Fault_Id": int(FaultId.SENSOR_OFFSET), "Fault_Mode": 0,
+                  "Fault_Param": 0.05, "Fault_Duration": 0}  # fmt: skip
+        send(inject_id, codec.encode("HIL_FaultInject", offset, 0)[1])  # valid CRC, no authenticator
+        listener.run(1.0)
+        assert listener.latest["FaultStatus_ActiveCount"] == 0, listener.latest
+        assert listener.latest["FaultStatus_Refused"] == 1 and listener.latest["FaultStatus_AuthFailed"] == 1
+        listener.run(0.2)  # a new sequence after EVENT_RESYNC_S
+        secoc = secoc_for(codec, load_key(key))
+        _, inject = codec.encode("HIL_FaultInject", offset, 0)
+        _, slot = codec.encode("HIL_FaultAuth", AUTH_SLOT, 0)
+        now_ms = int(time.monotonic() * 1000.0 + 1e-6)
+        send(inject_id, secoc.protect(inject_id, inject, now_ms))
+        send(auth_id, secoc.protect(auth_id, slot, now_ms))
+        deadline = time.monotonic() + 5.0
+        while listener.latest.get("FaultStatus_Active") != FaultId.SENSOR_OFFSET and time.monotonic() < deadline:
+            listener.run(0.1)
+        assert listener.latest["FaultStatus_Active"] == FaultId.SENSOR_OFFSET, listener.latest
+        assert listener.latest["FaultStatus_Accepted"] == 1 and listener.latest["FaultStatus_Refused"] == 1
+    finally:
+        sender.shutdown()
+        listener.close()
+        procs.stop_all()
+    emulator = json.loads(stats.read_text())["rx"]
+    assert emulator["HIL_FaultInject"]["ok"] == 2 and emulator["HIL_FaultInject"]["auth_failed"] == 1, emulator
+    assert emulator["HIL_FaultAuth"]["ok"] == 1 and emulator["HIL_FaultAuth"]["auth_failed"] == 0, emulator
+    record = procs.output("record").strip().splitlines()
+    assert record[-1].startswith("record: MAC check (--key): ") and "HIL_FaultInject 1" in record[-1], record
