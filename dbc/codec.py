@@ -54,8 +54,6 @@ class Decoded(NamedTuple):
 
 
 _EMPTY: Mapping[str, float] = {}
-# a Decoded of all six fields without the NamedTuple constructor's Python-level __new__ (the receive hot path)
-_new_tuple = tuple.__new__
 
 
 @dataclass(frozen=True)
@@ -333,7 +331,7 @@ class Receiver:
             return Decoded(spec.name, _EMPTY, status, counter)
         status, lost = seq.check(counter)
         if status is E2EStatus.OK:
-            return _new_tuple(Decoded, (spec.name, signals, status, counter, lost, b""))
+            return Decoded(spec.name, signals, status, counter, lost)
         return Decoded(spec.name, _EMPTY, status, counter)
 
 

@@ -47,6 +47,11 @@ def loopback_multicast() -> None:
 
 # Tests that open udp_multicast buses (fixed ports, one group) or start node processes on them run
 # on one pytest-xdist worker, one after the other (``--dist loadgroup``); the rest spread over all.
+# BUS_MODULES are the modules that have such tests (tests/test_layers.py checks the list); of those,
+# a test is on the bus worker when it asks for the loopback_multicast fixture (directly or through
+# another fixture) or is marked multiproc or realtime, and every test of WHOLE_BUS_MODULES is (they
+# open sockets or time the real-time loop in their own ways); their other tests, in simulated time,
+# spread over all workers with the rest.
 BUS_MODULES = frozenset(
     {
         "test_contract.py",
@@ -67,7 +72,22 @@ BUS_MODULES = frozenset(
 )
 
 
+WHOLE_BUS_MODULES = frozenset({"test_realtime_units.py", "test_udpbus.py", "test_udpwire.py"})
+
+
+def on_the_bus_worker(item: pytest.Item) -> bool:
+    """Whether ``item`` runs in the xdist group "bus" (see above)."""
+    name = item.path.name
+    if name not in BUS_MODULES:
+        return False
+    if name in WHOLE_BUS_MODULES:
+        return True
+    if "loopback_multicast" in getattr(item, "fixturenames", ()):
+        return True
+    return any(item.get_closest_marker(mark) is not None for mark in ("multiproc", "realtime"))
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
-        if item.path.name in BUS_MODULES:
+        if on_the_bus_worker(item):
             item.add_marker(pytest.mark.xdist_group("bus"))

@@ -12,6 +12,7 @@ both.  Each run is a fresh process with that tree first on ``sys.path``.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -19,6 +20,7 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+BLAS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 # one run in a tree: its bench, its loader, its in-process interface, whatever its layout
 _RUN = r"""
@@ -54,7 +56,9 @@ def _run(tree: Path, seconds: float) -> tuple[float, int, str]:
     out = subprocess.run(
         [sys.executable, "-c", _RUN, str(seconds)],
         cwd=tree,
-        env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin"},
+        # the BLAS thread variables pass through: the bench sets them to 1 itself (harness.native), and a
+        # tree that does not runs with BLAS's default pool, whose spinning threads slow the run beside them
+        env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin", **{k: os.environ[k] for k in BLAS if k in os.environ}},
         capture_output=True,
         text=True,
         check=False,
