@@ -231,8 +231,6 @@ def compiled_modules() -> list[str]:
 
 # --- one BLAS thread per bench process -----------------------------------------------------------------
 #
-# One BLAS thread per bench process.
-#
 # The bench's matrices are small (the controller design's 2x2 to 4x4, the
 # identification's simulations): there OpenBLAS's thread pool only costs.
 # Measured on this 2-core machine (scipy 1.17, its OpenBLAS with 2 threads):
@@ -243,7 +241,8 @@ def compiled_modules() -> list[str]:
 # which a spinning pool would take from them.
 #
 # :func:`single_threaded_blas` is called first by the entry points (``wgbench``,
-# the pytest plugin, a sweep's worker): before numpy is loaded it sets the
+# a sweep's worker, this repository's tests; not by the pytest plugin, which
+# leaves a user's own test session as it is): before numpy is loaded it sets the
 # thread-count variables OpenBLAS, OpenMP and MKL read at load (inherited by
 # every child process), unless the user set them; once numpy is loaded it
 # limits the loaded libraries with threadpoolctl instead.  A user's own

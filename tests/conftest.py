@@ -19,8 +19,13 @@ from collections.abc import Iterator
 import pytest
 
 from dbc.errors import BusSetupError
+from harness import native
 from harness.buses import factory as buses
 from harness.buses.simbus import SimBus
+
+# the bench's small matrices, and two test workers on two cores: one BLAS thread (harness.native), here and in
+# every process a test starts
+native.single_threaded_blas()
 
 pytest_plugins = ["pytester"]  # the plugin's own tests run throwaway projects
 

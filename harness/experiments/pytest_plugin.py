@@ -45,7 +45,6 @@ if TYPE_CHECKING:
     from harness.realtime.bench import RealtimeBench
     from harness.sim import SimBench
 
-native.single_threaded_blas()  # the bench's small matrices: one BLAS thread (harness.native)
 native.activate()
 
 SIM_FIXTURES = frozenset({"sim_bench"})
