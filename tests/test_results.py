@@ -7,6 +7,7 @@ import base64
 import dataclasses
 import json
 import re
+import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -126,6 +127,15 @@ def test_perf_peer_json(capsys: pytest.CaptureFixture[str]) -> None:
     # the demand: 80 % until 0.5 s, then 25 % to the end at 1 s
     assert peer["peer_final_position_pct"] == pytest.approx(25.0, abs=0.5)
     assert peer["ratio"] == pytest.approx(peer["bench_realtime_factor_best"] / peer["peer_realtime_factor_best"])
+
+
+def test_perf_peer_without_python_control_is_one_line(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(sys.modules, "control", None)  # as if not installed
+    assert main(["perf", "--peer", "--seconds", "0.1", "--repeat", "1"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "wastegate-bench[bench]" in err[0]
 
 
 def test_perf_startup_json(capsys: pytest.CaptureFixture[str]) -> None:

@@ -75,9 +75,8 @@ def demand_profile(seconds: float) -> tuple[np.ndarray, np.ndarray]:
 
 def peer_run(seconds: float) -> tuple[float, float]:
     """One peer run of ``seconds``: (wall s, final position %)."""
+    system = peer_system()  # first: without python-control it is one clear error
     import control
-
-    system = peer_system()
     t, r = demand_profile(seconds)
     x0 = np.zeros(system.nstates)
     x0[0] = 80.0
