@@ -77,6 +77,7 @@ def peer_run(seconds: float) -> tuple[float, float]:
     """One peer run of ``seconds``: (wall s, final position %)."""
     system = peer_system()  # first: without python-control it is one clear error
     import control
+
     t, r = demand_profile(seconds)
     x0 = np.zeros(system.nstates)
     x0[0] = 80.0
