@@ -19,7 +19,6 @@ best of each is compared (:func:`peer_perf`).
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import time
 from typing import Any
@@ -85,11 +84,6 @@ def peer_run(seconds: float) -> tuple[float, float]:
     response = control.input_output_response(system, t, r, X0=x0)
     wall = time.perf_counter() - start
     return wall, float(response.states[0, -1])
-
-
-def peer_available() -> bool:
-    """Whether python-control is installed."""
-    return importlib.util.find_spec("control") is not None
 
 
 def peer_perf(seconds: float, repeat: int) -> dict[str, Any]:
