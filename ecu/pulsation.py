@@ -37,7 +37,11 @@ pulsation is weaker (lower load) and still attenuated: -9 dB at 1500 rpm,
 Retuning as the engine speed changes: the coefficients are designed once,
 on a grid of ``f_step_hz`` between ``f_min_hz`` and ``f_max_hz``, with
 their DC group delays; the 1 kHz tick only indexes the table (scipy's
-``sosfilt`` costs ~10 us a call, the biquad written out ~0.3 us).  On a
+``sosfilt`` costs ~10 us a call, the biquad written out ~0.3 us).  The
+table of the default parameters is stored (:mod:`ecu.pulsation_table`,
+written by ``python tools/gen_pulsation_table.py``), so a process that runs
+the default filter does not import scipy.signal (0.7 s); any other
+parameter set is designed with scipy when the filter is made.  On a
 retune the filter state is re-seated with ``sosfilt_zi`` scaled to the
 last output, which is bumpless for a signal at rest.
 
@@ -52,7 +56,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -127,11 +131,31 @@ def _design(p: PulsationParams, f_hz: float) -> _Design:
     return _Design(f_hz, sections, tuple((float(a), float(b)) for a, b in zi), tau)
 
 
-@functools.lru_cache(maxsize=8)
-def design_table(p: PulsationParams) -> tuple[_Design, ...]:
-    """The designs on the cut-off grid of ``p``; computed once per parameter set (~50 ms)."""
+def params_key(p: PulsationParams) -> tuple[tuple[str, float | int | str], ...]:
+    """``p`` as (field, value) pairs: what a stored table is keyed on."""
+    return tuple((f.name, getattr(p, f.name)) for f in fields(p))
+
+
+def scipy_table(p: PulsationParams) -> tuple[_Design, ...]:
+    """The designs on the cut-off grid of ``p``, designed with scipy.signal (~50 ms, and its import)."""
     n = math.floor((p.f_max_hz - p.f_min_hz) / p.f_step_hz + 1e-9) + 1
     return tuple(_design(p, p.f_min_hz + i * p.f_step_hz) for i in range(n))
+
+
+def stored_table(p: PulsationParams) -> tuple[_Design, ...] | None:
+    """The designs of ``p`` from :mod:`ecu.pulsation_table` when it holds that parameter set, else None."""
+    from ecu import pulsation_table
+
+    if params_key(p) != pulsation_table.PARAMS:
+        return None
+    return tuple(_Design(f, sections, zi, tau) for f, sections, zi, tau in pulsation_table.DESIGNS)
+
+
+@functools.lru_cache(maxsize=8)
+def design_table(p: PulsationParams) -> tuple[_Design, ...]:
+    """The designs on the cut-off grid of ``p``: the stored ones for the default parameters (scipy's,
+    checked by ``tests/test_pulsation_table.py``), else :func:`scipy_table`; once per parameter set."""
+    return stored_table(p) or scipy_table(p)
 
 
 class PulsationFilter:
