@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from dbc.errors import ConfigError
+from dbc.errors import BenchError, ConfigError
 from harness.cli import main
 from harness.experiments import sweep, sweeptable
 from harness.experiments.faultmatrix import CASES, run_case
@@ -127,6 +127,27 @@ def test_two_dask_workers_give_the_table_of_one_worker(tmp_path: Path) -> None:
         assert ("log" in r) == (not r["passed"])
         if not r["passed"]:
             assert Path(r["log"]).stat().st_size > 0
+
+
+def test_the_local_cluster_forks_its_workers_on_linux() -> None:
+    config = sweep.local_cluster_config()
+    expected = "fork" if sys.platform.startswith("linux") else "spawn"
+    assert config["distributed.worker.multiprocessing-method"] == expected == sweep.local_start_method()
+
+
+def test_the_benchmark_runs_both_in_new_processes_and_compares_their_tables(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    spec = _spec(tmp_path, SMALL)
+    assert main(["sweep", str(spec), "--benchmark", "--workers", "2", "--repeat", "1", "--out", str(tmp_path)]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    assert line.startswith("4 cases, best of 1 (median): 1 worker ") and line.endswith("tables identical: True")
+    fig = sweeptable.benchmark(spec, tmp_path, 2, repeat=1)
+    assert fig["cases"] == 4 and len(fig["walls_1_s"]) == len(fig["walls_2_s"]) == 1
+    assert fig["speedup"] == fig["wall_1_s"] / fig["wall_2_s"] and fig["identical"] is True
+    (tmp_path / "bad.toml").write_text("[factors]\nscenario = ['no-such-scenario']\n")
+    with pytest.raises(BenchError, match="the 1-worker run failed"):
+        sweeptable.benchmark(tmp_path / "bad.toml", tmp_path, 2, repeat=1)
 
 
 def test_an_interrupted_sweep_resumes_to_the_same_table(tmp_path: Path) -> None:

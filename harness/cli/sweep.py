@@ -40,8 +40,10 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument(
         "--benchmark",
         action="store_true",
-        help="run the spec on 1 worker and on --workers (Dask); print both wall times, the speed-up, same table?",
+        help="run the spec on 1 worker and on --workers (Dask), --repeat times each, alternating, each in a new "
+        "process; print the best (and median) wall times, the speed-up of the bests, same tables?",
     )
+    p.add_argument("--repeat", type=positive_int, default=3, help="with --benchmark: runs of each (default 3)")
     add_output_arguments(p, progress=True)
     p.set_defaults(handler=_sweep)
 
@@ -73,10 +75,11 @@ def _sweep(args: argparse.Namespace) -> int:
         if args.workers < 2:
             print("wgbench sweep: error: --benchmark compares 1 worker with --workers >= 2", file=sys.stderr)
             return 1
-        fig = sweeptable.benchmark(spec, args.out, args.workers)
+        fig = sweeptable.benchmark(args.spec, args.out, args.workers, args.repeat)
         n = args.workers
-        print(f"{fig['cases']} cases: 1 worker {fig['wall_1_s']:.1f} s, {n} workers (Dask LocalCluster) "
-              f"{fig[f'wall_{n}_s']:.1f} s: {fig['speedup']:.2f}x; tables identical: {fig['identical']}")  # fmt: skip
+        print(f"{fig['cases']} cases, best of {fig['repeat']} (median): 1 worker {fig['wall_1_s']:.1f} s "
+              f"({fig['median_1_s']:.1f}), {n} workers (Dask LocalCluster) {fig[f'wall_{n}_s']:.1f} s "
+              f"({fig[f'median_{n}_s']:.1f}): {fig['speedup']:.2f}x; tables identical: {fig['identical']}")  # fmt: skip
         return 0 if fig["identical"] else 3
     try:
         with progress("sweep cases", len(all_cases), quiet=args.quiet or args.json, eta=True) as advance:

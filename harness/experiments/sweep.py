@@ -42,6 +42,7 @@ import itertools
 import json
 import math
 import signal
+import sys
 import threading
 import tomllib
 from collections.abc import Callable, Iterable
@@ -51,7 +52,7 @@ from types import FrameType
 from typing import Any
 
 from dbc.errors import ConfigError
-from harness.experiments.sweepcase import run_and_keep, run_chunk
+from harness.experiments.sweepcase import run_and_keep, run_chunk, warm
 
 METHODS = ("grid", "lhs", "monte-carlo")
 CHUNK_MAX = 16  # cases per Dask task, at most (a finished task's rows are journalled together)
@@ -262,21 +263,46 @@ def _run_local(todo: list[dict[str, Any]], out: Path, done: Callable[[dict[str, 
             signal.signal(signal.SIGINT, previous)
 
 
+def local_start_method() -> str:
+    """How a local cluster starts its workers: forked from this process on Linux (1.0-1.5 s sooner
+    than spawned ones, which each import Dask and the bench again, and they close sooner too);
+    elsewhere Dask's default, spawn (fork is not safe on macOS)."""
+    return "fork" if sys.platform.startswith("linux") else "spawn"
+
+
+def local_cluster_config() -> dict[str, Any]:
+    """Dask settings of a local cluster: its start method, and its diagnostics (for a dashboard the
+    sweep does not open) at a slower pace, since on two cores every wake-up of a worker's or the
+    scheduler's event loop is time taken from the cases (measured: the sum of the cases' times
+    10 % over one process's with Dask's defaults, 5 % with these)."""
+    return {
+        "distributed.worker.multiprocessing-method": local_start_method(),
+        "distributed.worker.profile.enabled": False,
+        "distributed.admin.tick.interval": "1s",
+        "distributed.admin.system-monitor.interval": "5s",
+        "distributed.worker.memory.monitor-interval": "5s",
+    }
+
+
 def _run_dask(
     todo: list[dict[str, Any]], out: Path, done: Callable[[dict[str, Any]], None], workers: int, scheduler: str | None
 ) -> None:
     try:
+        import dask
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
         raise ConfigError("sweeps on Dask need dask[distributed]: pip install 'wastegate-bench[sweep]'") from None
     cluster = None
     if scheduler is None:
-        cluster = LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
-        )
+        with dask.config.set(local_cluster_config()):
+            if local_start_method() == "fork":
+                warm()  # loaded once here, and the workers are forked with it: no import in each of them
+            cluster = LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+            )
     client = Client(cluster if cluster is not None else scheduler)
     try:
-        size = max(1, min(CHUNK_MAX, len(todo) // (4 * workers)))  # four tasks per worker, at least
+        size = max(1, min(CHUNK_MAX, len(todo) // (16 * workers)))  # 16 tasks per worker, at least
         chunks = [todo[i : i + size] for i in range(0, len(todo), size)]
         futures = [client.submit(run_chunk, chunk, str(out), pure=False) for chunk in chunks]
         for fut in as_completed(futures):

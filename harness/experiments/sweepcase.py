@@ -76,7 +76,7 @@ def _flat(value: float) -> float | None:
 
 def run_case(case: dict[str, Any], record: str | None = None, plot: str | None = None) -> dict[str, Any]:
     """Run one case; its row: the factors, every figure, a pass column per spec row, ``passed``, ``run_s``."""
-    native.activate()  # first: a worker process imports the bench here
+    _prepare()  # first: a worker process imports the bench here
     from harness.nodes.params import load_calibration
 
     t0 = time.perf_counter()
@@ -132,6 +132,28 @@ def run_and_keep(case: dict[str, Any], out: str) -> dict[str, Any]:
         run_case(case, record=str(log))
         row["log"] = str(log)
     return row
+
+
+def _prepare() -> None:
+    """Before the bench is imported: its compiled hot path when built, and asammdf (with pandas,
+    0.35 s) only if a case opens an .mf4 (python-can imports it with its log formats otherwise)."""
+    from harness.buses import logformats
+
+    logformats.defer_mf4()
+    native.activate()
+
+
+def warm() -> None:
+    """Load what a case needs (the bench, and scipy.linalg for the controller's design) into this
+    process: a local cluster's workers forked after it start with it loaded, not each importing it."""
+    _prepare()
+    import scipy.linalg  # noqa: F401
+
+    import emulator.unit  # noqa: F401
+    import harness.experiments.faultmatrix
+    import harness.experiments.scenarios
+    import harness.experiments.verify
+    import harness.nodes.params  # noqa: F401
 
 
 def run_chunk(cases: list[dict[str, Any]], out: str) -> list[dict[str, Any]]:

@@ -8,11 +8,16 @@ differs between two runs of the same spec) and ``log`` (failing cases).
 
 from __future__ import annotations
 
+import json
 import math
 import shutil
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from dbc.errors import BenchError
 
 RERUN = "wgbench sweep {spec} --case {index} --plot {out}/case-{index}.png"
 
@@ -144,24 +149,65 @@ def same_table(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> bool:
     return strip(a) == strip(b)
 
 
-def benchmark(spec: Any, out: Path, workers: int) -> dict[str, Any]:
-    """The sweep benchmark: ``spec`` on 1 worker (no Dask), then on ``workers`` (a local Dask cluster),
-    each in a fresh folder under ``out``; both wall times, the speed-up and whether the tables agree."""
+def timed_run(argv: list[str]) -> None:
+    """One run of the sweep benchmark, in a new process (``argv``: spec, folder, workers): the spec
+    into the folder, its wall time printed as ``WALL <s>`` (the run only: cases, and a local
+    cluster's start and close)."""
+    spec_path, folder, workers = argv[0], argv[1], int(argv[2])
+    from harness import native
+
+    native.single_threaded_blas()
+    native.activate()
     from harness.experiments import sweep
 
-    walls: dict[int, float] = {}
-    tables: dict[int, list[dict[str, Any]]] = {}
-    for n in (1, workers):
-        folder = out / f"workers-{n}"
-        shutil.rmtree(folder, ignore_errors=True)
-        t0 = time.perf_counter()
-        tables[n] = sweep.run(spec, folder, workers=n)
-        walls[n] = time.perf_counter() - t0
+    spec = sweep.load_spec(spec_path)
+    shutil.rmtree(folder, ignore_errors=True)
+    t0 = time.perf_counter()
+    sweep.run(spec, Path(folder), workers=workers)
+    print(f"WALL {time.perf_counter() - t0:.6f}", flush=True)
+
+
+def _journal_rows(folder: Path) -> list[dict[str, Any]]:
+    rows = [json.loads(line) for line in (folder / "cases.jsonl").read_text().splitlines()[1:]]
+    return sorted(rows, key=lambda r: int(r["index"]))
+
+
+def benchmark(spec_path: Path, out: Path, workers: int, repeat: int = 3) -> dict[str, Any]:
+    """The sweep benchmark: the spec on 1 worker (no Dask) and on ``workers`` (a local Dask cluster),
+    ``repeat`` times each, alternating, every run in a new process (each starts cold, as a user's
+    ``wgbench sweep`` does); the best and median wall times, the speed-up of the bests, and whether
+    every run gave the same table."""
+    import statistics
+
+    walls: dict[int, list[float]] = {1: [], workers: []}
+    tables: list[list[dict[str, Any]]] = []
+    for _ in range(repeat):
+        for n in (1, workers):
+            folder = out / f"workers-{n}"
+            code = "import sys; from harness.experiments.sweeptable import timed_run; timed_run(sys.argv[1:])"
+            done = subprocess.run(
+                [sys.executable, "-c", code, str(spec_path), str(folder), str(n)],
+                capture_output=True,
+                text=True,
+                check=False,
+            )
+            lines = [x for x in done.stdout.splitlines() if x.startswith("WALL ")]
+            if done.returncode != 0 or not lines:
+                tail = (done.stderr.strip().splitlines() or ["no output"])[-1]
+                raise BenchError(f"the {n}-worker run failed: {tail}")
+            walls[n].append(float(lines[-1].split()[1]))
+            tables.append(_journal_rows(folder))
+    best_1, best_n = min(walls[1]), min(walls[workers])
     return {
-        "cases": len(tables[1]),
+        "cases": len(tables[0]),
         "workers": workers,
-        "wall_1_s": walls[1],
-        f"wall_{workers}_s": walls[workers],
-        "speedup": walls[1] / walls[workers],
-        "identical": same_table(tables[1], tables[workers]),
+        "repeat": repeat,
+        "wall_1_s": best_1,
+        f"wall_{workers}_s": best_n,
+        "median_1_s": statistics.median(walls[1]),
+        f"median_{workers}_s": statistics.median(walls[workers]),
+        "walls_1_s": walls[1],
+        f"walls_{workers}_s": walls[workers],
+        "speedup": best_1 / best_n,
+        "identical": all(same_table(tables[0], t) for t in tables[1:]),
     }
