@@ -38,7 +38,7 @@ Retuning as the engine speed changes: the coefficients are designed once,
 on a grid of ``f_step_hz`` between ``f_min_hz`` and ``f_max_hz``, with
 their DC group delays; the 1 kHz tick only indexes the table (scipy's
 ``sosfilt`` costs ~10 us a call, the biquad written out ~0.3 us).  The
-table of the default parameters is stored (:mod:`ecu.pulsation_table`,
+table of the default parameters is stored (``ecu/pulsation_table.json``,
 written by ``python tools/gen_pulsation_table.py``), so a process that runs
 the default filter does not import scipy.signal (0.7 s); any other
 parameter set is designed with scipy when the filter is made.  On a
@@ -142,13 +142,26 @@ def scipy_table(p: PulsationParams) -> tuple[_Design, ...]:
     return tuple(_design(p, p.f_min_hz + i * p.f_step_hz) for i in range(n))
 
 
-def stored_table(p: PulsationParams) -> tuple[_Design, ...] | None:
-    """The designs of ``p`` from :mod:`ecu.pulsation_table` when it holds that parameter set, else None."""
-    from ecu import pulsation_table
+TABLE_FILE = "pulsation_table.json"  # in this package: the default parameters' designs
 
-    if params_key(p) != pulsation_table.PARAMS:
+
+def stored_table(p: PulsationParams) -> tuple[_Design, ...] | None:
+    """The designs of ``p`` from ``ecu/pulsation_table.json`` when it holds that parameter set, else None."""
+    import importlib.resources
+    import json
+
+    stored = json.loads(importlib.resources.files("ecu").joinpath(TABLE_FILE).read_text())
+    if params_key(p) != tuple((str(name), value) for name, value in stored["params"]):
         return None
-    return tuple(_Design(f, sections, zi, tau) for f, sections, zi, tau in pulsation_table.DESIGNS)
+    return tuple(
+        _Design(
+            float(f),
+            tuple((float(b0), float(b1), float(b2), float(a1), float(a2)) for b0, b1, b2, a1, a2 in sections),
+            tuple((float(z1), float(z2)) for z1, z2 in zi),
+            float(tau),
+        )
+        for f, sections, zi, tau in stored["designs"]
+    )
 
 
 @functools.lru_cache(maxsize=8)

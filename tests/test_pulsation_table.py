@@ -1,10 +1,11 @@
-"""The stored design table of the pulsation filter is scipy.signal's, and spares a run scipy.signal's import."""
+"""The stored design table (ecu/pulsation_table.json) of the pulsation filter is scipy.signal's, and spares a run scipy.signal's import."""
 
 from __future__ import annotations
 
 import importlib.util
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 from types import ModuleType
 
@@ -33,14 +34,15 @@ def test_stored_table_is_scipys_design_of_the_default_parameters() -> None:
 
 
 def test_a_changed_coefficient_is_a_difference(monkeypatch: pytest.MonkeyPatch) -> None:
-    from ecu import pulsation_table
+    from ecu import pulsation
 
     gen = _generator()
-    f, sections, zi, tau = pulsation_table.DESIGNS[7]
-    b0, *rest = sections[0]
-    bent = (f, ((b0 + 1e-9, *rest),), zi, tau)
-    monkeypatch.setattr(pulsation_table, "DESIGNS", (*pulsation_table.DESIGNS[:7], bent, *pulsation_table.DESIGNS[8:]))
-    assert gen.differences() == [f"{f} Hz: differs by 1e-09"]
+    table = list(stored_table(PulsationParams()) or ())
+    d = table[7]
+    b0, *rest = d.sections[0]
+    table[7] = replace(d, sections=((b0 + 1e-9, *rest),))
+    monkeypatch.setattr(pulsation, "stored_table", lambda p: tuple(table))
+    assert gen.differences() == [f"{d.f_hz} Hz: differs by 1e-09"]
 
 
 def test_the_shipped_calibration_uses_the_stored_table() -> None:
