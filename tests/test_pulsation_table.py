@@ -1,4 +1,5 @@
-"""The stored design table (ecu/pulsation_table.json) of the pulsation filter is scipy.signal's, and spares a run scipy.signal's import."""
+"""The pulsation filter's stored design table (ecu/pulsation_table.json) is scipy.signal's, and spares a run
+scipy.signal's import."""
 
 from __future__ import annotations
 
