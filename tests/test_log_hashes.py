@@ -1,12 +1,16 @@
 """The bench's logs, byte for byte: the paper's figures and the fault matrix against recorded SHA-256 sums.
 
 ``tests/data/log_hashes.json`` holds the SHA-256 of the candump logs of
-fig14, fig15, fig16, fig17-da and fig11 (units 1 and 3) and of every fault
-matrix case (unit 1).  A refactoring must leave every one of them as it was;
-a change of behaviour changes them on purpose, and then the file is
-regenerated with ``python tests/test_log_hashes.py`` and the reason goes in
-the commit.  Both the pure-Python and the compiled path are checked, each in
-a process of its own.
+fig14, fig15, fig16, fig17-da and fig11 (units 1 and 3), of fig13,
+pulsation-ramp and fig18-l0.8 (unit 3) and of every fault matrix case (unit
+1), and of the udp_multicast wire codec's output on 3000 random frames.  A
+refactoring must leave every one of them as it was; a change of behaviour
+changes them on purpose, and then the file is regenerated with ``python
+tests/test_log_hashes.py`` and the reason goes in the commit.  Both the
+pure-Python and the compiled (mypyc) path are checked, each in a process of
+its own, and each must match the file: so the compiled modules record what
+their pure source records, byte for byte.  The compiled run also checks that
+every built module really ran compiled, and the pure run that none did.
 
 ``tests/data/log_hashes_30d0d44_without_rxstats_dtc.json`` holds the same
 logs as the code before the redesign (30d0d44) wrote them, less two messages
@@ -21,12 +25,14 @@ frame (missing frames stay out of the E2E window; see ``ecu.diagnostics``).
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
 import os
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -45,6 +51,40 @@ def without_rxstats(log: bytes) -> str:
 
 SCENARIOS = ("fig14", "fig15", "fig16", "fig17-da", "fig11")
 SEEDS = (1, 3)
+EXTRA = (("fig13", 3), ("pulsation-ramp", 3), ("fig18-l0.8", 3))  # soft-landing, the retuned filter, vacuum λ-PI
+WIRE = "udpwire.txt"  # the udp_multicast wire path on frames of every shape, and on corrupted datagrams
+
+
+def wire_lines() -> str:
+    """udpwire's encoding of 3000 random frames (seeded) and its decoding of them, whole and with one
+    byte corrupted, as text: what the compiled and the pure module must agree on."""
+    import random
+
+    import can
+
+    from harness.buses import udpwire
+
+    rng = random.Random(5)
+    lines = []
+    for _ in range(3000):
+        ext = rng.random() < 0.3
+        msg = can.Message(
+            timestamp=rng.choice([0.0, 1.5, rng.uniform(0, 1e9)]),
+            arbitration_id=rng.randrange(0x20000000 if ext else 0x800),
+            is_extended_id=ext,
+            is_fd=rng.random() < 0.1,
+            channel=rng.choice([None, None, None, "vcan0"]),
+            data=bytes(rng.randrange(256) for _ in range(rng.randrange(9))),
+        )
+        data = udpwire.encode(msg)
+        lines.append(repr(data))
+        if data is not None:
+            cut = bytearray(data)
+            cut[rng.randrange(len(cut))] = rng.randrange(256)
+            for datagram in (data, bytes(cut)):
+                got = udpwire.decode(datagram, rng.uniform(0, 1e9))
+                lines.append(repr(None if got is None else [getattr(got, k) for k in sorted(got.__slots__)]))
+    return "\n".join(lines)
 
 
 def record_logs(out: Path, filtered: dict[str, str] | None = None) -> dict[str, str]:
@@ -62,12 +102,19 @@ def record_logs(out: Path, filtered: dict[str, str] | None = None) -> dict[str, 
             hashes[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
             if filtered is not None:
                 filtered[path.name] = without_rxstats(path.read_bytes())
+    for name, seed in EXTRA:
+        path = out / f"{name}-s{seed}.log"
+        run_scenario(name, seed=seed, record=path)
+        hashes[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
     for i, case in enumerate(CASES):
         path = out / f"fault{i:02d}-s1.log"
         run_case(case, seed=1, record=path)
         hashes[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
         if filtered is not None:
             filtered[path.name] = without_rxstats(path.read_bytes())
+    for path in out.glob("*.log"):
+        assert path.stat().st_size > 10_000, path.name  # every run recorded a log worth comparing
+    hashes[WIRE] = hashlib.sha256(wire_lines().encode()).hexdigest()
     return hashes
 
 
@@ -85,9 +132,17 @@ def test_logs_are_byte_identical_to_the_recorded_ones(pure: bool, tmp_path: Path
         check=False,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    *_, mode, payload, payload_filtered = proc.stdout.strip().splitlines()
+    *_, mode, modules, payload, payload_filtered = proc.stdout.strip().splitlines()
     if not pure and not mode.startswith("compiled"):
         pytest.skip(f"the compiled build is not usable here: {mode}")
+    from harness import native
+
+    ran_compiled = json.loads(modules)
+    if pure:
+        assert ran_compiled == []  # none ran compiled under WGBENCH_PURE
+    else:
+        assert ran_compiled == list(native.built_modules())  # every built module really ran compiled ...
+        assert set(ran_compiled) == set(_build_tool().MODULES)  # ... and the build is of the build tool's list
     got, got_filtered = json.loads(payload), json.loads(payload_filtered)
     expected = json.loads(DATA.read_text())
     assert sorted(got) == sorted(expected)
@@ -99,6 +154,16 @@ def test_logs_are_byte_identical_to_the_recorded_ones(pure: bool, tmp_path: Path
     assert changed == [], f"{mode}: frames but ECU_RxStats/ECU_Dtc differ from the code before the redesign: {changed}"
 
 
+def _build_tool() -> ModuleType:
+    spec = importlib.util.spec_from_file_location(
+        "_build_native", Path(__file__).parents[1] / "tools" / "build_native.py"
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def _main(argv: list[str]) -> None:
     from harness import native
 
@@ -107,6 +172,7 @@ def _main(argv: list[str]) -> None:
         filtered: dict[str, str] = {}
         hashes = record_logs(Path(argv[1]), filtered)
         print(native.status())
+        print(json.dumps(native.compiled_modules()))
         print(json.dumps(hashes, sort_keys=True))
         print(json.dumps(filtered, sort_keys=True))
         return

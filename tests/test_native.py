@@ -1,114 +1,25 @@
-"""The compiled (mypyc) hot-path modules against their pure-Python source, and the guard against stale builds.
+"""The guard against stale or foreign builds of the compiled (mypyc) hot-path modules, and their pickling.
 
-The pure source is the reference: the same scenarios and fault cases run
-once with ``WGBENCH_PURE=1`` and once compiled, each in its own process,
-and must record the same logs byte for byte.  Where the compiled build is
-not usable (not built, the build failed, stale) the comparison skips and
-says why; ``make test`` builds it first.
+The pure source is the reference: ``tests/test_log_hashes.py`` runs the
+same scenarios, fault cases and wire codec once with ``WGBENCH_PURE=1`` and
+once compiled, each in its own process, and both must give the recorded
+logs byte for byte (and the compiled run must have run every built module
+compiled).  Where the compiled build is not usable (not built, the build
+failed, stale) that comparison skips and says why; ``make test`` builds it first.
 """
 
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import json
 import os
 import subprocess
 import sys
 from pathlib import Path
-from types import ModuleType
 
 import pytest
 
 from harness import native
-from harness.experiments.faultmatrix import CASES
-
-SCENARIOS = ("fig14", "fig16", "fig11", "fig13", "pulsation-ramp", "fig17-da", "fig18-l0.8")
-
-CHILD = """
-import json, sys
-from pathlib import Path
-from harness import native
-native.activate()
-from harness.experiments.faultmatrix import CASES, run_case
-from harness.experiments.scenarios import run_scenario
-out = Path(sys.argv[1])
-for name in sys.argv[2].split(","):
-    run_scenario(name, seed=3, record=out / f"{name}.log")
-for i, case in enumerate(CASES):
-    run_case(case, seed=2, record=out / f"fault{i:02d}.log")
-# the udp_multicast wire path on frames of every shape, and on corrupted datagrams
-import random
-import can
-from harness.buses import udpwire
-rng = random.Random(5)
-lines = []
-for _ in range(3000):
-    ext = rng.random() < 0.3
-    msg = can.Message(
-        timestamp=rng.choice([0.0, 1.5, rng.uniform(0, 1e9)]),
-        arbitration_id=rng.randrange(0x20000000 if ext else 0x800),
-        is_extended_id=ext,
-        is_fd=rng.random() < 0.1,
-        channel=rng.choice([None, None, None, "vcan0"]),
-        data=bytes(rng.randrange(256) for _ in range(rng.randrange(9))),
-    )
-    data = udpwire.encode(msg)
-    lines.append(repr(data))
-    if data is not None:
-        cut = bytearray(data)
-        cut[rng.randrange(len(cut))] = rng.randrange(256)
-        for datagram in (data, bytes(cut)):
-            got = udpwire.decode(datagram, rng.uniform(0, 1e9))
-            lines.append(repr(None if got is None else [getattr(got, k) for k in sorted(got.__slots__)]))
-(out / "udpwire.txt").write_text("\\n".join(lines))
-print(json.dumps(native.compiled_modules()))
-"""
-
-
-def _run_child(out: Path, pure: bool) -> list[str]:
-    out.mkdir()
-    env = {k: v for k, v in os.environ.items() if k != native.PURE_ENV}
-    if pure:
-        env[native.PURE_ENV] = "1"
-    proc = subprocess.run(
-        [sys.executable, "-c", CHILD, str(out), ",".join(SCENARIOS)],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=False,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    compiled: list[str] = json.loads(proc.stdout.strip().splitlines()[-1])
-    return compiled
-
-
-def test_compiled_and_pure_record_identical_logs(tmp_path: Path) -> None:
-    usable, why = native.check()
-    if not usable:
-        pytest.skip(f"compiled modules {why}")
-    compiled = _run_child(tmp_path / "compiled", pure=False)
-    pure = _run_child(tmp_path / "pure", pure=True)
-    assert compiled == list(native.built_modules())  # every built module really ran compiled ...
-    assert set(compiled) == set(_build_tool().MODULES)  # ... and the build is of the build tool's list
-    assert pure == []  # ... and none did under WGBENCH_PURE
-    names = sorted(p.name for p in (tmp_path / "pure").iterdir())
-    assert names == sorted(p.name for p in (tmp_path / "compiled").iterdir())
-    assert len(names) == len(SCENARIOS) + len(CASES) + 1  # every scenario and every fault case left a log, + the wire
-    for name in names:
-        a = (tmp_path / "pure" / name).read_bytes()
-        b = (tmp_path / "compiled" / name).read_bytes()
-        assert len(a) > 10_000, name
-        assert a == b, f"{name}: compiled and pure logs differ"
-
-
-def _build_tool() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("_build_native", native.ROOT / "tools" / "build_native.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _fake_build(tmp_path: Path) -> tuple[Path, Path, tuple[str, ...]]:
