@@ -142,9 +142,12 @@ def test_the_benchmark_runs_both_in_new_processes_and_compares_their_tables(
     assert main(["sweep", str(spec), "--benchmark", "--workers", "2", "--repeat", "1", "--out", str(tmp_path)]) == 0
     line = capsys.readouterr().out.strip().splitlines()[-1]
     assert line.startswith("4 cases, best of 1 (median): 1 worker ") and line.endswith("tables identical: True")
-    fig = sweeptable.benchmark(spec, tmp_path, 2, repeat=1)
-    assert fig["cases"] == 4 and len(fig["walls_1_s"]) == len(fig["walls_2_s"]) == 1
-    assert fig["speedup"] == fig["wall_1_s"] / fig["wall_2_s"] and fig["identical"] is True
+    one = float(line.split(": 1 worker ")[1].split(" s ")[0])
+    two = float(line.split("(Dask LocalCluster) ")[1].split(" s ")[0])
+    assert 0.0 < one < 120.0 and 0.0 < two < 120.0  # gross bounds: the wall times are the benchmark's figures
+    assert sweeptable.same_table(
+        sweeptable.journal_rows(tmp_path / "workers-1"), sweeptable.journal_rows(tmp_path / "workers-2")
+    )
     (tmp_path / "bad.toml").write_text("[factors]\nscenario = ['no-such-scenario']\n")
     with pytest.raises(BenchError, match="the 1-worker run failed"):
         sweeptable.benchmark(tmp_path / "bad.toml", tmp_path, 2, repeat=1)

@@ -167,7 +167,8 @@ def timed_run(argv: list[str]) -> None:
     print(f"WALL {time.perf_counter() - t0:.6f}", flush=True)
 
 
-def _journal_rows(folder: Path) -> list[dict[str, Any]]:
+def journal_rows(folder: Path) -> list[dict[str, Any]]:
+    """The rows of the journal ``FOLDER/cases.jsonl``, in case order."""
     rows = [json.loads(line) for line in (folder / "cases.jsonl").read_text().splitlines()[1:]]
     return sorted(rows, key=lambda r: int(r["index"]))
 
@@ -196,7 +197,7 @@ def benchmark(spec_path: Path, out: Path, workers: int, repeat: int = 3) -> dict
                 tail = (done.stderr.strip().splitlines() or ["no output"])[-1]
                 raise BenchError(f"the {n}-worker run failed: {tail}")
             walls[n].append(float(lines[-1].split()[1]))
-            tables.append(_journal_rows(folder))
+            tables.append(journal_rows(folder))
     best_1, best_n = min(walls[1]), min(walls[workers])
     return {
         "cases": len(tables[0]),
