@@ -87,9 +87,7 @@ def _sweep(args: argparse.Namespace) -> int:
                 spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, progress=advance
             )
     except KeyboardInterrupt:
-        journal = args.out / "cases.jsonl"
-        rows = [json.loads(line) for line in journal.read_text().splitlines()[1:]] if journal.exists() else []
-        rows.sort(key=lambda r: r["index"])
+        rows = sweeptable.journal_rows(args.out) if (args.out / "cases.jsonl").exists() else []
         if rows:
             sweeptable.write_tables(rows, args.out)
         print(
