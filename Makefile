@@ -24,12 +24,14 @@ demo: setup
 
 ## test: the test suite on every core (pytest-xdist; the tests on udp_multicast buses on one worker), all but
 ## the long simulated soaks (marker soak: make test-soak; CI runs both)
+## (PYTHONDONTWRITEBYTECODE emptied: the suite starts many Python processes (nodes, CLIs, workers), each would
+## compile the bench's sources, and pytest rewrite its test modules, again; 8-10 s of the run here)
 test: setup
-	$(PY) -m pytest -n auto --dist loadgroup -m "not soak"
+	PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -n auto --dist loadgroup -m "not soak"
 
 ## test-soak: the long simulated soaks (15 minutes of nominal running at four operating points: no false DTC)
 test-soak: setup
-	$(PY) -m pytest -n auto -m soak
+	PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -n auto -m soak
 
 ## bench: benchmarks that print figures
 bench: setup
