@@ -82,9 +82,19 @@ def _sweep(args: argparse.Namespace) -> int:
               f"({fig[f'median_{n}_s']:.1f}): {fig['speedup']:.2f}x; tables identical: {fig['identical']}")  # fmt: skip
         return 0 if fig["identical"] else 3
     try:
-        with progress("sweep cases", len(all_cases), quiet=args.quiet or args.json, eta=True) as advance:
+        # the cluster first: a local one forks its workers, which must not happen beside the bar's thread
+        with (
+            sweep.dask_client(args.workers, args.scheduler) as client,
+            progress("sweep cases", len(all_cases), quiet=args.quiet or args.json, eta=True) as advance,
+        ):
             rows = sweep.run(
-                spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, progress=advance
+                spec,
+                args.out,
+                workers=args.workers,
+                scheduler=args.scheduler,
+                resume=args.resume,
+                progress=advance,
+                client=client,
             )
     except KeyboardInterrupt:
         rows = sweeptable.journal_rows(args.out) if (args.out / "cases.jsonl").exists() else []

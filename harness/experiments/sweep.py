@@ -37,6 +37,7 @@ The spec (TOML)::
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import itertools
 import json
@@ -45,7 +46,7 @@ import signal
 import sys
 import threading
 import tomllib
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
@@ -284,12 +285,20 @@ def local_cluster_config() -> dict[str, Any]:
     }
 
 
-def _run_dask(
-    todo: list[dict[str, Any]], out: Path, done: Callable[[dict[str, Any]], None], workers: int, scheduler: str | None
-) -> None:
+@contextlib.contextmanager
+def dask_client(workers: int, scheduler: str | None = None) -> Iterator[Any]:
+    """A Dask client: of the cluster at ``scheduler``, or of a local cluster of ``workers`` processes
+    (127.0.0.1), closed on the way out; None when ``workers`` <= 1 and no scheduler (run here).
+
+    A local cluster forks its workers (:func:`local_start_method`): enter this before starting
+    threads of one's own (a progress bar's), so that no lock they hold is copied held into a worker.
+    """
+    if workers <= 1 and scheduler is None:
+        yield None
+        return
     try:
         import dask
-        from dask.distributed import Client, LocalCluster, as_completed
+        from dask.distributed import Client, LocalCluster
     except ImportError:
         raise ConfigError("sweeps on Dask need dask[distributed]: pip install 'wastegate-bench[sweep]'") from None
     cluster = None
@@ -300,18 +309,30 @@ def _run_dask(
             cluster = LocalCluster(
                 n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
             )
-    client = Client(cluster if cluster is not None else scheduler)
     try:
-        size = max(1, min(CHUNK_MAX, len(todo) // (16 * workers)))  # 16 tasks per worker, at least
-        chunks = [todo[i : i + size] for i in range(0, len(todo), size)]
-        futures = [client.submit(run_chunk, chunk, str(out), pure=False) for chunk in chunks]
-        for fut in as_completed(futures):
-            for row in fut.result():
-                done(row)
+        client = Client(cluster if cluster is not None else scheduler)
+    except BaseException:
+        if cluster is not None:
+            cluster.close()
+        raise
+    try:
+        yield client
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _run_dask(todo: list[dict[str, Any]], out: Path, done: Callable[[dict[str, Any]], None], client: Any) -> None:
+    from dask.distributed import as_completed
+
+    workers = max(1, len(client.scheduler_info().get("workers", {})))
+    size = max(1, min(CHUNK_MAX, len(todo) // (16 * workers)))  # 16 tasks per worker, at least
+    chunks = [todo[i : i + size] for i in range(0, len(todo), size)]
+    futures = [client.submit(run_chunk, chunk, str(out), pure=False) for chunk in chunks]
+    for fut in as_completed(futures):
+        for row in fut.result():
+            done(row)
 
 
 def run(
@@ -322,8 +343,11 @@ def run(
     scheduler: str | None = None,
     resume: bool = False,
     progress: Callable[[int], None] | None = None,
+    client: Any = None,
 ) -> list[dict[str, Any]]:
     """Run the spec's cases (those not yet in ``out`` with ``resume``); every row, in case order.
+
+    On ``client`` (from :func:`dask_client`) when given, else on what ``workers`` and ``scheduler`` say.
 
     KeyboardInterrupt propagates after the finished rows are safe in ``OUT/cases.jsonl``.
     """
@@ -355,8 +379,11 @@ def run(
             if progress:
                 progress(1)
 
-        if workers <= 1 and scheduler is None:
+        if client is not None:
+            _run_dask(todo, out, done, client)
+        elif workers <= 1 and scheduler is None:
             _run_local(todo, out, done)
         else:
-            _run_dask(todo, out, done, workers, scheduler)
+            with dask_client(workers, scheduler) as own:
+                _run_dask(todo, out, done, own)
     return [rows[i] for i in sorted(rows)]
