@@ -92,6 +92,12 @@ def on_the_bus_worker(item: pytest.Item) -> bool:
     return any(item.get_closest_marker(mark) is not None for mark in ("multiproc", "realtime"))
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    # pytest-xdist registers its marker; without it (``-p no:xdist``, to debug one test) the
+    # strict markers would refuse the group marker below
+    config.addinivalue_line("markers", "xdist_group(name): tests that run on one xdist worker")
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         if on_the_bus_worker(item):

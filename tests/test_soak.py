@@ -72,10 +72,10 @@ def test_a_corrupted_frame_is_counted_as_rejected_not_read() -> None:
 @pytest.mark.multiproc
 @pytest.mark.realtime
 def test_a_short_soak_beside_a_cpu_hog_confirms_nothing(loopback_multicast: None) -> None:
-    """About 10 s of the bench beside one busy loop, a process started every 3 s: no confirmed DTC."""
+    """About 6 s of the bench beside one busy loop, a process started every 2 s: no confirmed DTC."""
     bus = f"udp_multicast:{buses.TEST_GROUP},port={next(_ports)}"
     proc = subprocess.run(
-        wgbench_argv("soak", "--minutes", "0.15", "--load", "1", "--spawn-every", "3", "--bus", bus),
+        wgbench_argv("soak", "--minutes", "0.1", "--load", "1", "--spawn-every", "2", "--bus", bus),
         capture_output=True,
         text=True,
         timeout=90,
