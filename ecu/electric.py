@@ -38,7 +38,10 @@ times lag, an offset the integral would keep), and the model's input
 includes the load the integral holds (``load_in_model``).  And where static
 friction and those forces hold the valve short of the demand for
 ``stall_time_s``, the integral works within ``stall_band_pct`` rather than
-``integral_band_pct`` (the proportional part alone cannot move it).
+``integral_band_pct`` (the proportional part alone cannot move it).  With
+``integral_speed_max_pct_s`` set, the integral works only while the measured
+speed is below it: a valve still approaching the demand does not wind it up
+(on small steps that winding was overshoot).
 """
 
 from __future__ import annotations
@@ -84,6 +87,7 @@ class ElectricControllerParams:
     integral_band_pct: float = 3.0  # integrate only this close to the demand ...
     stall_band_pct: float = 10.0  # ... or this close, once the valve has stuck for stall_time_s
     stall_time_s: float = 0.05  # longer than dead time + speed window + acceleration
+    integral_speed_max_pct_s: float | None = None  # integrate only while the measured speed is below this
     rest_speed_pct_s: float = 5.0  # measured speed below this: at rest
     speed_window_s: float = 0.02  # measured speed: position difference over this window
     load_in_model: bool = True  # the observer's model input includes the load the integral holds
@@ -316,7 +320,9 @@ class ElectricController:
             # hold the valve where the proportional part alone cannot move it: integrate until
             # it does)
             stuck = self._rest_samples >= self._stall_samples
-            self._integrate(e, sat, p.stall_band_pct if stuck else p.integral_band_pct)
+            vmax = p.integral_speed_max_pct_s
+            if vmax is None or -vmax < self.v_meas < vmax:
+                self._integrate(e, sat, p.stall_band_pct if stuck else p.integral_band_pct)
         self.u = u
         self._predict(obs, u, seated)
         return 50.0 + u

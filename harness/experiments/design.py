@@ -6,7 +6,9 @@ configuration: the controller's model (eq. 3, discretised by ZOH, eq. 5), the
 dead time as whole samples known to the observer, the LQR weights and the
 Kalman covariances kept at their design values (the paper's reasoning, q2 >>
 q1; they are chosen for the structure, not for one unit), the friction
-feed-forward from the identified Coulomb friction, and the constants of the
+feed-forward from the identified Coulomb friction, the integral action (its
+weight, band and speed gate: :data:`QI`, :data:`INTEGRAL_BAND_PCT`,
+:data:`INTEGRAL_SPEED_MAX_PCT_S`, for the population's friction), and the constants of the
 reference trajectory (two degrees of freedom: the demand shaped by a critically
 damped second order of ``REF_WN``, its speed and acceleration fed forward
 through the model, so that the LQR only corrects what the model misses -- on
@@ -32,6 +34,18 @@ from ecu.softlanding import SoftLandingParams
 from harness.nodes.params import Model
 
 REF_WN = 40.0  # rad/s: 2 % of a step in 0.15 s plus the dead time, within fig. 14's 0.3 s
+# The integral action, designed for the population rather than for the one identified unit: static
+# friction up to 2.5x the identified one holds the valve short of a small step's 2 % band, and the
+# integral is what moves it.  Twice the LQR's default weight on it, acting within 5 % of the demand
+# (the default: 3 %), but only while the valve moves slower than 100 %/s: winding up during the
+# approach is what made small steps overshoot.  `wgbench verify --population 200`, population seeds
+# 0 / 1 / 2 (units within spec; units whose every step overshoots <= 5 %; units stable):
+#   the defaults (qi 100, band 3 %, always):   60 / 45 / 63;   174 / 164 / 175;   199 / 200 / 197
+#   qi 200, band 5 %, always:                  91 / 85 / 97;   140 / 145 / 156;   199 / 200 / 197
+#   qi 200, band 5 %, below 100 %/s (these):   96 / 96 / 107;  177 / 178 / 172;   199 / 200 / 196
+QI = 200.0
+INTEGRAL_BAND_PCT = 5.0
+INTEGRAL_SPEED_MAX_PCT_S = 100.0
 
 
 def design(model: Model, base: EcuConfig | None = None) -> EcuConfig:
@@ -53,6 +67,9 @@ def design(model: Model, base: EcuConfig | None = None) -> EcuConfig:
         delay_steps=delay,
         friction_ff_pct=friction,
         ref_wn=REF_WN,
+        qi=QI,
+        integral_band_pct=INTEGRAL_BAND_PCT,
+        integral_speed_max_pct_s=INTEGRAL_SPEED_MAX_PCT_S,
         soft_landing=soft if ctl.soft_landing is not None else None,
     )
     af = base.autofind or AutoFindParams()
