@@ -140,3 +140,24 @@ def test_pwm_is_50_plus_u_and_saturates() -> None:
     assert ctl.step(20.0, 95.0) == 0.0  # far below the demand: full closing drive, clamped at 0 %
     ctl.reset(95.0)
     assert ctl.step(95.0, 5.0) == 100.0  # full opening drive
+
+
+@pytest.mark.parametrize("gate", [None, 100.0])
+def test_the_integral_waits_while_the_valve_moves_faster_than_its_speed_gate(gate: float | None) -> None:
+    """Within the band, the integral grows at rest; with the gate, not while the valve moves at 200 %/s."""
+    ctl = ElectricController(ElectricControllerParams(integral_band_pct=5.0, integral_speed_max_pct_s=gate))
+    ctl.reset(40.0)
+    for k in range(100):  # moving at 200 %/s, 3 % short of a demand moving along with it
+        ctl.step(40.0 + 0.2 * k, 43.0 + 0.2 * k)
+        if k == 49:
+            before = ctl.xi  # the speed window full, the observer caught up
+    assert ctl.v_meas == pytest.approx(200.0)
+    moving = ctl.xi - before
+    for _ in range(50):  # at rest 3 % short of the demand
+        ctl.step(60.0, 63.0)
+    resting = ctl.xi - before - moving
+    if gate is None:
+        assert moving > 0.1  # 50 ms of a ~3 % error: ~0.15 %*s
+    else:
+        assert moving == 0.0
+    assert resting > 0.05  # at rest it integrates either way
