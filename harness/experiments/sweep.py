@@ -274,8 +274,9 @@ def local_start_method() -> str:
 def local_cluster_config() -> dict[str, Any]:
     """Dask settings of a local cluster: its start method, and its diagnostics (for a dashboard the
     sweep does not open) at a slower pace, since on two cores every wake-up of a worker's or the
-    scheduler's event loop is time taken from the cases (measured: the sum of the cases' times
-    10 % over one process's with Dask's defaults, 5 % with these)."""
+    scheduler's event loop is time taken from the cases (measured in three alternating pairs of
+    2-worker runs of the 200-case population sweep: the cases' summed time 15.2-15.9 s with these,
+    16.9-18.2 s with Dask's defaults)."""
     return {
         "distributed.worker.multiprocessing-method": local_start_method(),
         "distributed.worker.profile.enabled": False,
