@@ -17,7 +17,6 @@ $(STAMP): pyproject.toml
 ## in pure Python when it cannot be built
 setup: $(STAMP)
 	$(PY) tools/build_native.py
-	$(PY) -m compileall -q dbc ecu emulator harness tools  # the bytecode every process would otherwise compile
 
 ## demo: the paper's fig. 14/15 steps on the simulated-time bench (metrics, logs and plots in out/)
 demo: setup
