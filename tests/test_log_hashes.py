@@ -25,14 +25,12 @@ frame (missing frames stay out of the E2E window; see ``ecu.diagnostics``).
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import json
 import os
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
-from types import ModuleType
 
 import pytest
 
@@ -135,6 +133,8 @@ def test_logs_are_byte_identical_to_the_recorded_ones(pure: bool, tmp_path: Path
     *_, mode, modules, payload, payload_filtered = proc.stdout.strip().splitlines()
     if not pure and not mode.startswith("compiled"):
         pytest.skip(f"the compiled build is not usable here: {mode}")
+    from conftest import load_tool
+
     from harness import native
 
     ran_compiled = json.loads(modules)
@@ -142,7 +142,9 @@ def test_logs_are_byte_identical_to_the_recorded_ones(pure: bool, tmp_path: Path
         assert ran_compiled == []  # none ran compiled under WGBENCH_PURE
     else:
         assert ran_compiled == list(native.built_modules())  # every built module really ran compiled ...
-        assert set(ran_compiled) == set(_build_tool().MODULES)  # ... and the build is of the build tool's list
+        assert set(ran_compiled) == set(
+            load_tool("build_native").MODULES
+        )  # ... and the build is of the build tool's list
     got, got_filtered = json.loads(payload), json.loads(payload_filtered)
     expected = json.loads(DATA.read_text())
     assert sorted(got) == sorted(expected)
@@ -152,16 +154,6 @@ def test_logs_are_byte_identical_to_the_recorded_ones(pure: bool, tmp_path: Path
     assert set(before) <= set(got_filtered) and len(before) >= 26  # every log of then but fault08
     changed = sorted(name for name in before if got_filtered[name] != before[name])
     assert changed == [], f"{mode}: frames but ECU_RxStats/ECU_Dtc differ from the code before the redesign: {changed}"
-
-
-def _build_tool() -> ModuleType:
-    spec = importlib.util.spec_from_file_location(
-        "_build_native", Path(__file__).parents[1] / "tools" / "build_native.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _main(argv: list[str]) -> None:

@@ -3,14 +3,13 @@ scipy.signal's import."""
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
-from types import ModuleType
 
 import pytest
+from conftest import load_tool
 
 from ecu.pulsation import PulsationFilter, PulsationParams, design_table, scipy_table, stored_table
 from harness.nodes.params import load_calibration
@@ -18,16 +17,8 @@ from harness.nodes.params import load_calibration
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _generator() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("_gen_pulsation_table", ROOT / "tools" / "gen_pulsation_table.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_stored_table_is_scipys_design_of_the_default_parameters() -> None:
-    gen = _generator()
+    gen = load_tool("gen_pulsation_table")
     assert gen.differences() == [], f"regenerate it: {gen.COMMAND}"
     stored = stored_table(PulsationParams())
     assert stored is not None and len(stored) == 171  # 30 to 200 Hz in 1 Hz steps
@@ -37,7 +28,7 @@ def test_stored_table_is_scipys_design_of_the_default_parameters() -> None:
 def test_a_changed_coefficient_is_a_difference(monkeypatch: pytest.MonkeyPatch) -> None:
     from ecu import pulsation
 
-    gen = _generator()
+    gen = load_tool("gen_pulsation_table")
     table = list(stored_table(PulsationParams()) or ())
     d = table[7]
     b0, *rest = d.sections[0]

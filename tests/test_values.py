@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
-from types import ModuleType
 
 import cantools
+from conftest import load_tool
 
 from dbc import values
 from dbc.codec import DBC_PATH
@@ -19,16 +18,8 @@ from emulator.faults import FaultAction, FaultId, FaultMode
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _generator() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("_gen_values", ROOT / "tools" / "gen_values.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_values_py_is_generated_from_the_dbc() -> None:
-    gen = _generator()
+    gen = load_tool("gen_values")
     assert (ROOT / "dbc" / "values.py").read_text() == gen.render(), (
         f"dbc/values.py does not match {DBC_PATH.name}; regenerate it: {gen.COMMAND}"
     )
