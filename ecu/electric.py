@@ -38,7 +38,12 @@ times lag, an offset the integral would keep), and the model's input
 includes the load the integral holds (``load_in_model``).  And where static
 friction and those forces hold the valve short of the demand for
 ``stall_time_s``, the integral works within ``stall_band_pct`` rather than
-``integral_band_pct`` (the proportional part alone cannot move it).  With
+``integral_band_pct`` (the proportional part alone cannot move it), at
+``stall_integral_gain`` times the rate: the friction the population spreads
+over (static friction x0.5-2.5 of the nominal unit's) is met that much
+sooner; and when the valve breaks away, the integral gives back
+``breakaway_cut`` of what it gained while stuck, the excess of static over
+Coulomb friction that would otherwise carry the valve past the demand.  With
 ``integral_speed_max_pct_s`` set, the integral works only while the measured
 speed is below it: a valve still approaching the demand does not wind it up
 (on small steps that winding was overshoot).
@@ -88,6 +93,8 @@ class ElectricControllerParams:
     stall_band_pct: float = 10.0  # ... or this close, once the valve has stuck for stall_time_s
     stall_time_s: float = 0.05  # longer than dead time + speed window + acceleration
     integral_speed_max_pct_s: float | None = None  # integrate only while the measured speed is below this
+    stall_integral_gain: float = 1.0  # the integral's rate, times this, while the valve is stuck
+    breakaway_cut: float = 0.0  # share of what the integral gained while stuck that it gives back on breaking away
     rest_speed_pct_s: float = 5.0  # measured speed below this: at rest
     speed_window_s: float = 0.02  # measured speed: position difference over this window
     load_in_model: bool = True  # the observer's model input includes the load the integral holds
@@ -140,6 +147,7 @@ class ElectricController:
         self._z_hist: deque[float] = deque(maxlen=max(1, round(p.speed_window_s / p.Ts)) + 1)
         self.v_meas = 0.0
         self._rest_samples = 0
+        self._xi_stuck = 0.0
         self._stall_samples = max(1, round(p.stall_time_s / p.Ts))
         self.closed = ClosedDemand(p.tightening) if p.tightening is not None else None
         self.phase = SeatPhase.OFF
@@ -164,6 +172,7 @@ class ElectricController:
         self._z_hist.clear()
         self.v_meas = 0.0
         self._rest_samples = 0
+        self._xi_stuck = 0.0
         self.xi = 0.0
         self.u = 0.0
         self.x1, self.x2 = 0.0, position_pct
@@ -235,7 +244,16 @@ class ElectricController:
         zh = self._z_hist
         zh.append(measured_pct)
         v = self.v_meas = (zh[-1] - zh[0]) / ((len(zh) - 1) * p.Ts) if len(zh) > 1 else 0.0
-        self._rest_samples = self._rest_samples + 1 if -p.rest_speed_pct_s < v < p.rest_speed_pct_s else 0
+        if -p.rest_speed_pct_s < v < p.rest_speed_pct_s:
+            self._rest_samples += 1
+            if self._rest_samples == self._stall_samples:
+                self._xi_stuck = self.xi  # stuck from here: what the integral holds now
+        else:
+            if self._rest_samples >= self._stall_samples and p.breakaway_cut:
+                # broken away: it took static friction to move it, Coulomb friction keeps it moving,
+                # and the difference, held on in the integral, would carry it past the demand
+                self.xi -= p.breakaway_cut * (self.xi - self._xi_stuck)
+            self._rest_samples = 0
         ref, u_lo, u_hi = demand_pct, p.duty_min - 50.0, p.duty_max - 50.0
         phase = SeatPhase.OFF
         landing = 0
@@ -322,7 +340,10 @@ class ElectricController:
             stuck = self._rest_samples >= self._stall_samples
             vmax = p.integral_speed_max_pct_s
             if vmax is None or -vmax < self.v_meas < vmax:
-                self._integrate(e, sat, p.stall_band_pct if stuck else p.integral_band_pct)
+                if stuck:
+                    self._integrate(e, sat, p.stall_band_pct, p.stall_integral_gain)
+                else:
+                    self._integrate(e, sat, p.integral_band_pct)
         self.u = u
         self._predict(obs, u, seated)
         return 50.0 + u
@@ -337,9 +358,9 @@ class ElectricController:
         f = drive - p.friction_ff_pct - v / abs(p.K_motor)
         self._f_open = f if self._f_open is None else self._f_open + 0.05 * (f - self._f_open)
 
-    def _integrate(self, e: float, sat: int, band: float) -> None:
+    def _integrate(self, e: float, sat: int, band: float, gain: float = 1.0) -> None:
         # within the band, and unless saturated where the error would drive it further
-        d_xi = e * self.p.Ts
+        d_xi = gain * e * self.p.Ts
         if -band <= e <= band and (sat == 0 or (sat > 0) != (-self.li * d_xi > 0)):
             self.xi += d_xi
 

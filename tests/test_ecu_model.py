@@ -161,3 +161,39 @@ def test_the_integral_waits_while_the_valve_moves_faster_than_its_speed_gate(gat
     else:
         assert moving == 0.0
     assert resting > 0.05  # at rest it integrates either way
+
+
+@pytest.mark.parametrize("gain", [1.0, 3.0])
+def test_a_stuck_valve_winds_the_integral_at_the_stall_rate(gain: float) -> None:
+    """At rest short of the demand, the integral runs at its normal rate until the stall time has
+    passed, then at ``stall_integral_gain`` times it."""
+    p = ElectricControllerParams(integral_band_pct=5.0, stall_time_s=0.05, stall_integral_gain=gain)
+    ctl = ElectricController(p)
+    ctl.reset(40.0)
+    xi = []
+    for _ in range(100):  # at rest 2 % short of the demand; the stall time passes at sample 50
+        ctl.step(40.0, 42.0)
+        xi.append(ctl.xi)
+    assert ctl._rest_samples == 100
+    before, stalled = (xi[39] - xi[19]) / 20, (xi[99] - xi[59]) / 40  # %*s per sample
+    e_lag = 42.0 - ctl.x2  # the error the integral sees (the estimate, not the reading)
+    assert before == pytest.approx(e_lag * p.Ts, rel=0.1)
+    assert stalled == pytest.approx(gain * e_lag * p.Ts, rel=0.02)
+
+
+@pytest.mark.parametrize("cut", [0.0, 0.5])
+def test_on_breaking_away_the_integral_gives_back_its_share_of_what_it_gained_stuck(cut: float) -> None:
+    p = ElectricControllerParams(integral_band_pct=5.0, stall_time_s=0.05, stall_integral_gain=3.0, breakaway_cut=cut)
+    ctl = ElectricController(p)
+    ctl.reset(40.0)
+    for _ in range(50):  # the stall time: stuck from here
+        ctl.step(40.0, 42.0)
+    at_stall = ctl.xi
+    for _ in range(100):
+        ctl.step(40.0, 42.0)
+    stuck = ctl.xi
+    assert stuck - at_stall > 0.01
+    ctl.step(40.5, 42.0)  # it moves: 0.5 % in a sample is far above the rest speed
+    gained_now = ctl.xi - stuck  # this sample's own integration, at the normal rate (no longer stuck)
+    assert abs(gained_now - cut * -(stuck - at_stall)) < 2.0 * 2.0 * p.Ts
+    assert ctl.xi == pytest.approx(stuck - cut * (stuck - at_stall), abs=2.0 * 2.0 * p.Ts)

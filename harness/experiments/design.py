@@ -8,8 +8,9 @@ Kalman covariances kept at their design values (the paper's reasoning, q2 >>
 q1; they are chosen for the structure, not for one unit), the friction
 feed-forward from the identified Coulomb friction, the integral action (its
 weight, band and speed gate: :data:`QI`, :data:`INTEGRAL_BAND_PCT`,
-:data:`INTEGRAL_SPEED_MAX_PCT_S`, for the population's friction), and the constants of the
-reference trajectory (two degrees of freedom: the demand shaped by a critically
+:data:`INTEGRAL_SPEED_MAX_PCT_S`, and its faster rate on a stuck valve and what it gives back when the
+valve breaks away: :data:`STALL_INTEGRAL_GAIN`, :data:`BREAKAWAY_CUT`; all for the population's friction),
+and the constants of the reference trajectory (two degrees of freedom: the demand shaped by a critically
 damped second order of ``REF_WN``, its speed and acceleration fed forward
 through the model, so that the LQR only corrects what the model misses -- on
 a population of units that differ from the model this is what keeps small steps
@@ -46,6 +47,18 @@ REF_WN = 40.0  # rad/s: 2 % of a step in 0.15 s plus the dead time, within fig. 
 QI = 200.0
 INTEGRAL_BAND_PCT = 5.0
 INTEGRAL_SPEED_MAX_PCT_S = 100.0
+# Where static friction holds the valve short of the demand (at rest for the stall time), the integral
+# runs at three times its rate; and once the valve breaks away it gives back half of what it gained while
+# stuck (the excess of static over Coulomb friction, which would otherwise carry it past the demand).
+# Same measure as above, with the integral action above:
+#   without (rate x1, nothing given back):     96 / 96 / 107;   177 / 178 / 172;   199 / 200 / 196
+#   rate x3, half given back (these):          117 / 120 / 129; 177 / 172 / 178;   199 / 200 / 196
+#   rate x4, 0.6 given back:                   111 / 105 / -;   (seeds 0 / 1 only: more steady-state misses)
+#   on the first 100 units of seed 0: without 48, rate x3 with nothing given back 48, x3 with 0.3 given
+#   back 56, 0.5 given back 64, 0.8 given back 50; x2 with 0.5 given back 63; x6 with nothing, 24 (and
+#   28 units hunting)
+STALL_INTEGRAL_GAIN = 3.0
+BREAKAWAY_CUT = 0.5
 
 
 def design(model: Model, base: EcuConfig | None = None) -> EcuConfig:
@@ -70,6 +83,8 @@ def design(model: Model, base: EcuConfig | None = None) -> EcuConfig:
         qi=QI,
         integral_band_pct=INTEGRAL_BAND_PCT,
         integral_speed_max_pct_s=INTEGRAL_SPEED_MAX_PCT_S,
+        stall_integral_gain=STALL_INTEGRAL_GAIN,
+        breakaway_cut=BREAKAWAY_CUT,
         soft_landing=soft if ctl.soft_landing is not None else None,
     )
     af = base.autofind or AutoFindParams()

@@ -162,6 +162,8 @@ RANGES: dict[type, dict[str, Range]] = {
         "stall_band_pct": _PCT,
         "stall_time_s": (0.0, 1.0, "s"),
         "integral_speed_max_pct_s": (0.0, 100000.0, "%/s"),
+        "stall_integral_gain": (0.0, 100.0, ""),
+        "breakaway_cut": (0.0, 1.0, ""),
         "rest_speed_pct_s": (0.0, 1000.0, "%/s"),
         "speed_window_s": (1e-4, 1.0, "s"),
         "friction_ff_pct": (0.0, 20.0, "% PWM"),
