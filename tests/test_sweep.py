@@ -246,3 +246,12 @@ def test_a_scaled_factor_multiplies_the_base_units_value(tmp_path: Path) -> None
         [0.5 * base.electric.T_motor, 1.5 * base.electric.T_motor]
     )
     assert cases[0]["theta_closed"] == pytest.approx(base.theta_closed)
+
+
+@pytest.mark.parametrize(("n", "workers"), [(200, 2), (7, 2), (1, 1), (1000, 8)])
+def test_tasks_are_guided_long_first_single_cases_last(n: int, workers: int) -> None:
+    sizes = sweep.chunk_sizes(n, workers)
+    assert sum(sizes) == n
+    assert sizes == sorted(sizes, reverse=True)
+    assert max(sizes) <= sweep.CHUNK_MAX and sizes[-1] == 1
+    assert sizes.count(1) >= min(n, sweep.CHUNKS_PER_WORKER * workers) // 2  # the tail is single cases

@@ -57,6 +57,7 @@ from harness.experiments.sweepcase import run_and_keep, run_chunk, warm
 
 METHODS = ("grid", "lhs", "monte-carlo")
 CHUNK_MAX = 16  # cases per Dask task, at most (a finished task's rows are journalled together)
+CHUNKS_PER_WORKER = 4  # a task takes this share of what is left per worker (guided: see chunk_sizes)
 PLAIN = ("scenario", "fault", "engine_rpm", "throttle_pct", "calibration", "unit_seed")
 TOP = {"seed", "method", "cases", "calibration", "unit", "spread", "population_seed", "factors"}
 
@@ -324,12 +325,30 @@ def dask_client(workers: int, scheduler: str | None = None) -> Iterator[Any]:
             cluster.close()
 
 
+def chunk_sizes(n: int, workers: int) -> list[int]:
+    """Cases per task, in submission order: guided, each a ``1 / (CHUNKS_PER_WORKER * workers)`` share
+    of the cases left (at most :data:`CHUNK_MAX`), down to single cases at the end.
+
+    Long tasks first cost the scheduler little; short ones last keep the workers' finishing times
+    within about one case of each other (with equal tasks of 6 cases, the 200-case population sweep's
+    two workers finished 0.17-0.24 s apart).
+    """
+    sizes, left = [], n
+    while left > 0:
+        size = max(1, min(CHUNK_MAX, -(-left // (CHUNKS_PER_WORKER * workers))))
+        sizes.append(size)
+        left -= size
+    return sizes
+
+
 def _run_dask(todo: list[dict[str, Any]], out: Path, done: Callable[[dict[str, Any]], None], client: Any) -> None:
     from dask.distributed import as_completed
 
     workers = max(1, len(client.scheduler_info().get("workers", {})))
-    size = max(1, min(CHUNK_MAX, len(todo) // (16 * workers)))  # 16 tasks per worker, at least
-    chunks = [todo[i : i + size] for i in range(0, len(todo), size)]
+    chunks, start = [], 0
+    for size in chunk_sizes(len(todo), workers):
+        chunks.append(todo[start : start + size])
+        start += size
     futures = [client.submit(run_chunk, chunk, str(out), pure=False) for chunk in chunks]
     for fut in as_completed(futures):
         for row in fut.result():
