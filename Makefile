@@ -24,10 +24,13 @@ demo: setup
 
 ## test: the test suite on every core (pytest-xdist; the tests on udp_multicast buses on one worker), all but
 ## the long simulated soaks (marker soak: make test-soak; CI runs both)
-## (PYTHONDONTWRITEBYTECODE emptied: the suite starts many Python processes (nodes, CLIs, workers), each would
-## compile the bench's sources, and pytest rewrite its test modules, again; 8-10 s of the run here)
+## (one pytest worker more than cores: the bus tests' worker mostly waits, its nodes ticking in real time, so
+## with one per core a core idles; on 2 cores 107 s against 123 s.  PYTHONDONTWRITEBYTECODE emptied: the suite
+## starts many Python processes (nodes, CLIs, workers), each would compile the bench's sources, and pytest
+## rewrite its test modules, again; 8-10 s of the run here)
+TEST_WORKERS ?= $(shell n=$$(nproc 2>/dev/null) && echo $$((n + 1)) || echo auto)
 test: setup
-	PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -n auto --dist loadgroup -m "not soak"
+	PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup -m "not soak"
 
 ## test-soak: the long simulated soaks (15 minutes of nominal running at four operating points: no false DTC)
 test-soak: setup
