@@ -91,7 +91,7 @@ class SimBench:
         self.unit: Unit = unit if unit is not None else draw_unit(seed)
         self.seed = seed
         self.actuator = actuator
-        config = ecu_config or EcuConfig()
+        config = ecu_config or params.ecu_default(actuator)
         cal = {
             "eol": Calibration(*self.unit.stop_voltages(), source="eol"),
             "nominal": Calibration(),

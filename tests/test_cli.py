@@ -23,11 +23,11 @@ def test_scenarios_lists_the_paper_figures(capsys: pytest.CaptureFixture[str]) -
 
 
 def test_run_prints_metrics_and_writes_a_candump_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    log = tmp_path / "fig14.log"
-    assert main(["run", "fig14", "--seed", "2", "--log", str(log)]) == 0
+    log = tmp_path / "fig15.log"
+    assert main(["run", "fig15", "--seed", "2", "--log", str(log)]) == 0
     out = capsys.readouterr().out
     assert "PASS" in out and "FAIL" not in out
-    assert "79.9 ->  25.0" in out  # from where the valve truly was, not from the previous demand
+    assert "20.1 ->  75.0" in out  # from where the valve truly was, not from the previous demand (20 %)
     frames = list(can.LogReader(str(log)))
     assert len(frames) > 3000
     assert {0x110, 0x120, 0x200, 0x210, 0x300, 0x610} <= {m.arbitration_id for m in frames}

@@ -1,11 +1,15 @@
 """The bench's logs, byte for byte: the paper's figures and the fault matrix against recorded SHA-256 sums.
 
 ``tests/data/log_hashes.json`` holds the SHA-256 of the candump logs of
-fig14, fig15, fig16, fig17-da and fig11 (units 1 and 3), of fig13,
-pulsation-ramp and fig18-l0.8 (unit 3) and of every fault matrix case (unit
-1), and of the udp_multicast wire codec's output on 3000 random frames.  A
-refactoring must leave every one of them as it was; a change of behaviour
-changes them on purpose, and then the file is regenerated with ``python
+fig14, fig15, fig16, fig17-da and fig11 (units 1 and 3) and of every fault
+matrix case (unit 1), all on the ECU's built-in parameters
+(``EcuConfig()``); of fig14 (unit 1), fig13, pulsation-ramp and fig18-l0.8
+(unit 3) on what the ECU is flashed with when nobody says otherwise (the
+shipped calibration, :func:`harness.nodes.params.ecu_default`; fig13 sets
+its own controller parameters); and of the
+udp_multicast wire codec's output on 3000 random frames.  A refactoring
+must leave every one of them as it was; a change of behaviour changes them
+on purpose, and then the file is regenerated with ``python
 tests/test_log_hashes.py`` and the reason goes in the commit.  Both the
 pure-Python and the compiled (mypyc) path are checked, each in a process of
 its own, and each must match the file: so the compiled modules record what
@@ -13,13 +17,14 @@ their pure source records, byte for byte.  The compiled run also checks that
 every built module really ran compiled, and the pure run that none did.
 
 ``tests/data/log_hashes_30d0d44_without_rxstats_dtc.json`` holds the same
-logs as the code before the redesign (30d0d44) wrote them, less two messages
-that changed on purpose later: ECU_RxStats (counters that wrap instead of
-saturating) and ECU_Dtc (the ECU's watchdog DTC joined its round robin).
-Every other frame of those logs must still be what it was.  One log is not
-in that file: the fault case "feedback lost" (fault08), whose safe state
-comes at the 20 ms feedback timeout now and no longer at the third missing
-frame (missing frames stay out of the E2E window; see ``ecu.diagnostics``).
+logs of the built-in parameters as the code before the redesign (30d0d44)
+wrote them, less two messages that changed on purpose later: ECU_RxStats
+(counters that wrap instead of saturating) and ECU_Dtc (the ECU's watchdog
+DTC joined its round robin).  Every other frame of those logs must still be
+what it was.  One log is not in that file: the fault case "feedback lost"
+(fault08), whose safe state comes at the 20 ms feedback timeout now and no
+longer at the third missing frame (missing frames stay out of the E2E
+window; see ``ecu.diagnostics``).
 """
 
 from __future__ import annotations
@@ -49,7 +54,8 @@ def without_rxstats(log: bytes) -> str:
 
 SCENARIOS = ("fig14", "fig15", "fig16", "fig17-da", "fig11")
 SEEDS = (1, 3)
-EXTRA = (("fig13", 3), ("pulsation-ramp", 3), ("fig18-l0.8", 3))  # soft-landing, the retuned filter, vacuum λ-PI
+# on the shipped calibration: the paper's step, soft-landing, the retuned filter, vacuum λ-PI
+EXTRA = (("fig14", 1), ("fig13", 3), ("pulsation-ramp", 3), ("fig18-l0.8", 3))
 WIRE = "udpwire.txt"  # the udp_multicast wire path on frames of every shape, and on corrupted datagrams
 
 
@@ -89,24 +95,26 @@ def record_logs(out: Path, filtered: dict[str, str] | None = None) -> dict[str, 
     """Run every scenario and fault case of the set into ``out``; their SHA-256 by log name.
 
     ``filtered`` gets the SHA-256 of each log without its ECU_RxStats frames."""
+    from ecu.app import EcuConfig
     from harness.experiments.faultmatrix import CASES, run_case
     from harness.experiments.scenarios import run_scenario
 
+    builtin = EcuConfig()  # the ECU's built-in parameters, as the logs before the redesign
     hashes = {}
     for seed in SEEDS:
         for name in SCENARIOS:
             path = out / f"{name}-s{seed}.log"
-            run_scenario(name, seed=seed, record=path)
+            run_scenario(name, seed=seed, record=path, ecu_config=builtin)
             hashes[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
             if filtered is not None:
                 filtered[path.name] = without_rxstats(path.read_bytes())
     for name, seed in EXTRA:
-        path = out / f"{name}-s{seed}.log"
+        path = out / f"{name}-s{seed}-shipped.log"
         run_scenario(name, seed=seed, record=path)
         hashes[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
     for i, case in enumerate(CASES):
         path = out / f"fault{i:02d}-s1.log"
-        run_case(case, seed=1, record=path)
+        run_case(case, seed=1, record=path, ecu_config=builtin)
         hashes[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
         if filtered is not None:
             filtered[path.name] = without_rxstats(path.read_bytes())

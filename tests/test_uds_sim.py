@@ -13,6 +13,7 @@ from ecu.app import Mode
 from ecu.autofind import LearnState
 from ecu.diagnostics import CONFIRMED, DTC_CODES, TEST_FAILED, DtcId
 from emulator.faults import FaultId
+from harness.nodes.params import ecu_default
 from harness.nodes.tester import RESPONSE, SimConnection, SimTester
 from harness.sim import SimBench, run_in_sim_time
 
@@ -124,7 +125,8 @@ async def test_write_needs_extended_session_and_security_access_and_survives_a_r
         assert bench.ecu.restarts == 1
         assert app.controller.p.friction_ff_pct == pytest.approx(2.25)  # type: ignore[attr-defined]
         assert app.calibration.source == "eol" and app.mode is Mode.POSITION_CONTROL
-    assert default_ff == pytest.approx(1.5)
+    assert default_ff == pytest.approx(ecu_default().controller_params.friction_ff_pct)  # the shipped calibration's
+    assert default_ff != pytest.approx(2.25)  # so the write is seen
     assert got == {
         "default": 0x7F,
         "sa_default": 0x7F,

@@ -229,6 +229,8 @@ def scenario_config(scenario: Scenario, base: EcuConfig | None = None) -> EcuCon
     """The ECU configuration a scenario runs with: ``base`` (a calibration; default the ECU's own)
     with the scenario's controller, controller parameters and ECU overrides where it sets them."""
     if base is None:
+        if scenario.controller is None and scenario.controller_params is None:
+            return replace(params.ecu_default(scenario.actuator), **scenario.ecu)
         return EcuConfig(controller=scenario.controller, controller_params=scenario.controller_params, **scenario.ecu)
     changes: dict[str, Any] = dict(scenario.ecu)
     if scenario.controller is not None:

@@ -304,3 +304,19 @@ def shipped(name: str) -> Path:
             known = sorted(p.name for p in (resources.files("harness.nodes") / "params_data").iterdir())
             raise ConfigError(f"no shipped parameter file {name!r}; shipped: {', '.join(known)}")
         return Path(path)
+
+
+_SHIPPED_ECU: dict[str, EcuConfig] = {}
+
+
+def ecu_default(actuator: str = "electric") -> EcuConfig:
+    """What the ECU is flashed with when nobody says otherwise: for the electric actuator the shipped
+    calibration (``ecu-electric.toml``: identified on the reference unit and designed from it, ``make
+    calibration``), not the controller's built-in parameters; for the vacuum actuator, which has no
+    identified calibration yet, the ECU's own defaults.  Read once per process."""
+    if actuator != "electric":
+        return EcuConfig(actuator=actuator)
+    cfg = _SHIPPED_ECU.get(actuator)
+    if cfg is None:
+        cfg = _SHIPPED_ECU[actuator] = load_calibration(shipped("ecu-electric.toml"))
+    return cfg

@@ -101,7 +101,7 @@ def build_ecu(
     voltages the EOL sheet of ``unit`` or unit ``seed`` (:func:`ecu_calibration`), or the file's without either."""
     if isinstance(calibration, str | Path):
         calibration = params.load_calibration(calibration)
-    base = calibration or EcuConfig()
+    base = calibration or params.ecu_default(actuator)
     stops = base.calibration if calibration is not None and unit is None and seed is None else None
     the_unit = _unit(seed, unit) if unit is not None else None
     config = replace(
