@@ -162,3 +162,19 @@ def test_reference_trajectory_keeps_small_steps_from_overshooting_off_design(ind
     without = run_scenario("small3000", seed=index, ecu_config=stepped, unit=unit)
     assert [s.metrics.overshoot_pct <= 5.0 for s in with_traj.steps] == [True, True]
     assert max(s.metrics.overshoot_pct for s in without.steps) > 8.0
+
+
+@pytest.mark.asyncio
+async def test_without_a_calibration_the_ecu_is_flashed_with_the_shipped_one() -> None:
+    """Wherever nobody names a calibration, the ECU runs the identified and designed one, not the
+    controller's built-in parameters (which equal no unit's identification)."""
+    from harness.experiments.scenarios import get, scenario_config
+    from harness.sim import SimBench
+
+    shipped = params.load_calibration(params.shipped("ecu-electric.toml")).controller_params
+    assert shipped != ElectricControllerParams()
+    assert params.ecu_default("electric").controller_params == shipped
+    assert scenario_config(get("fig14")).controller_params == shipped
+    async with SimBench(seed=1) as bench:
+        assert bench.ecu_config.controller_params == shipped
+    assert params.ecu_default("vacuum").actuator == "vacuum"  # no identified vacuum calibration yet
