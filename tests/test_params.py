@@ -132,6 +132,31 @@ def test_verify_prints_a_pass_table(tmp_path: Path) -> None:
     assert "fig14 @0.5s 80->25%" in text and "units stable" in text and "run time" in text
 
 
+def test_verify_names_a_command_that_reruns_its_worst_unit_exactly(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The printed command re-runs the worst unit's worst scenario with the noise seed and calibration
+    verify used: its step shows the figures verify found for that unit, to the last digit printed."""
+    import re
+    import shlex
+
+    cal = params.shipped("ecu-electric.toml")
+    assert main(["verify", str(cal), "--population", "3", "--out", str(tmp_path), "--worst", "1", "-q"]) == 3
+    out = capsys.readouterr().out
+    command = re.search(r"worst unit file: \S+  \((wgbench run .*)\)", out)
+    assert command, out
+    worst_unit = verify(params.load_calibration(cal), 3).worst(1)[0]
+    worst = max(worst_unit.steps, key=lambda s: s.score)
+    argv = shlex.split(command.group(1))[1:]
+    assert argv[:2] == ["run", worst.scenario] and "--calibration" in argv
+    main(argv)
+    rerun = capsys.readouterr().out
+    line = next(x for x in rerun.splitlines() if x.strip().startswith(f"{worst.t_s:.2f} "))
+    m = worst.metrics
+    assert f" {m.overshoot_pct:.2f}%" in line and f" {m.iae:.3f} " in line, (line, m)
+    assert f" {m.steady_state_error_pct:.3f}%" in line, (line, m)
+
+
 def test_cli_run_with_unit_and_calibration_files(capsys: pytest.CaptureFixture[str]) -> None:
     rc = main(
         ["run", "fig14", "--unit", str(params.shipped("electric-slow-heavy.toml")),

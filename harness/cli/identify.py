@@ -194,6 +194,6 @@ def _verify(args: argparse.Namespace) -> int:
         pop = verify(cfg, args.population, seed=args.seed, spread=spread, base=base, jobs=args.jobs, progress=done)
     worst = pop.worst(args.worst)
     print(format_table(pop, worst))
-    for f in write_worst(pop, args.out, args.worst):
-        print(f"worst unit file: {f}  (wgbench run fig14 --unit {f})")
+    for f, command in write_worst(pop, args.out, args.worst, args.seed, args.calibration):
+        print(f"worst unit file: {f}  ({command})")
     return 0 if all(u.passed for u in pop.units) else 3

@@ -137,7 +137,7 @@ def verify_unit(index: int, unit: Unit, config: EcuConfig | None, seed: int = 0)
     """Run the spec scenarios on one unit."""
     steps: list[StepVerdict] = []
     for name in SCENARIOS:
-        result = run_scenario(name, seed=seed * 100003 + index, ecu_config=config, unit=unit)
+        result = run_scenario(name, seed=run_seed(seed, index), ecu_config=config, unit=unit)
         for step, stable in zip(result.steps, _stable(result), strict=True):
             steps.append(StepVerdict(name, step.t_s, step.metrics, stable))
     return UnitVerdict(index, unit, tuple(steps))
@@ -202,14 +202,27 @@ def verify(
     return Population(verdicts, time.perf_counter() - t0)
 
 
-def write_worst(pop: Population, out: Path, k: int = 3) -> list[Path]:
-    """A unit file for each of the ``k`` worst units, to re-run (``wgbench run fig14 --unit ...``)."""
-    paths = []
+def run_seed(population_seed: int, index: int) -> int:
+    """The bench seed (noise) unit ``index`` of a population runs with: what ``wgbench run --seed`` needs."""
+    return population_seed * 100003 + index
+
+
+def write_worst(
+    pop: Population, out: Path, k: int = 3, seed: int = 0, calibration: Path | str | None = None
+) -> list[tuple[Path, str]]:
+    """A unit file for each of the ``k`` worst units, and the command that re-runs its worst step's
+    scenario exactly as verify ran it (the unit, its noise seed, the calibration)."""
+    written = []
     for rank, v in enumerate(pop.worst(k), start=1):
         bad = [f"{s.scenario}@{s.t_s:g}s" for s in v.steps if not (all(s.checks.values()) and s.stable)]
         header = f"worst unit {rank} of a verify run (population unit {v.index}); out of spec: {', '.join(bad) or '-'}"
-        paths.append(dump_unit(v.unit, out / f"worst-{rank}.toml", "electric", header=header))
-    return paths
+        path = dump_unit(v.unit, out / f"worst-{rank}.toml", "electric", header=header)
+        worst = max(v.steps, key=lambda s: s.score)
+        command = f"wgbench run {worst.scenario} --unit {path} --seed {run_seed(seed, v.index)}"
+        if calibration is not None:
+            command += f" --calibration {calibration}"
+        written.append((path, command))
+    return written
 
 
 def format_table(pop: Population, worst: Sequence[UnitVerdict] = ()) -> str:
