@@ -242,9 +242,15 @@ class Monitors:
                 self.changed.append(dtc)
                 if dtc.snapshot is None and dtc.status & CONFIRMED:
                     dtc.snapshot = _snapshot(t, x)
+        # the plausibility test needs a sensor it can believe: none while the sensor's range test fails,
+        # from its first failing sample (not only once that failure is debounced: a sensor drifting out
+        # of range reads a valve that runs away from the demand, and the plausibility counter, which had
+        # been counting that, would confirm first and de-energise instead of driving open)
         tracking = None
         if x.controlling and in_range_known and not self._sensor_suspect():
-            tracking = abs(x.demand_pct - x.position_pct) > lim.plausibility_error_pct
+            assert v is not None  # in_range_known
+            if lim.sensor_low_v <= v <= lim.sensor_high_v:
+                tracking = abs(x.demand_pct - x.position_pct) > lim.plausibility_error_pct
         # a vacuum valve that does not open although full vacuum is commanded
         # has lost its vacuum: that is VACUUM_LOW, not a position fault
         no_vacuum = self.actuator == "vacuum" and x.duty_pct <= 5.0 and tracking is True

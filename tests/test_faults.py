@@ -195,3 +195,15 @@ def test_the_host_stall_rows_and_the_lost_feedback_fail_a_timeout_too_short() ->
     lax = EcuConfig(limits=replace(DiagnosticLimits(), watchdog_s=0.5))
     r = run_case(by_name["ECU stalled 200 ms"], seed=1, ecu_config=lax)
     assert not r.checks["detected"]
+
+
+@pytest.mark.parametrize("seed", [2, 6])
+def test_a_drifting_sensor_drives_the_valve_open_even_where_the_loop_ran_away_with_it(seed: int) -> None:
+    """On these units the drift's false reading ran the loop away from the demand for long enough that
+    the plausibility counter would confirm a few samples before the range DTC (debounced over 10): then
+    the ECU de-energised (POSITION_PLAUSIBILITY) instead of driving open.  The plausibility test now
+    pauses from the range test's first failing sample."""
+    case = next(c for c in CASES if c.name.startswith("sensor drift"))
+    result = run_case(case, seed=seed)
+    assert result.checks["safe state"] and result.passed, result.checks
+    assert result.safe_s == pytest.approx(result.detected_s)  # DRIVE_OPEN at SENSOR_RANGE_HIGH's confirmation
