@@ -207,3 +207,13 @@ def test_a_drifting_sensor_drives_the_valve_open_even_where_the_loop_ran_away_wi
     result = run_case(case, seed=seed)
     assert result.checks["safe state"] and result.passed, result.checks
     assert result.safe_s == pytest.approx(result.detected_s)  # DRIVE_OPEN at SENSOR_RANGE_HIGH's confirmation
+
+
+@pytest.mark.parametrize(("samples", "failed"), [(1985, "not before debounce"), (2030, "within bound")])
+def test_the_vacuum_loss_bound_fails_a_monitor_15_samples_short_or_30_long(samples: int, failed: str) -> None:
+    """The vacuum rows' bound allows the status period the judge reads the start from, no more: a
+    monitor 30 samples slower than its 2000 fails it, one 15 samples quicker fails the lower bound."""
+    case = next(c for c in CASES if c.name == "vacuum leak")
+    cfg = EcuConfig(actuator="vacuum", limits=replace(DiagnosticLimits(), plausibility_samples_vacuum=samples))
+    r = run_case(case, seed=1, ecu_config=cfg)
+    assert not r.passed and [k for k, ok in r.checks.items() if not ok] == [failed], (r.checks, r.latency_s)

@@ -31,7 +31,12 @@ FEEDBACK_S = LIMITS.feedback_timeout_s + 3 * PERIOD_S  # WG_Feedback: 1 ms frame
 ENGINE_S = LIMITS.engine_timeout_s + 3 * 0.010  # ENG_Status: 10 ms frames
 ACTUATOR_FLAG_S = 10 * PERIOD_S + TEN_PERIODS_S  # driver flags are debounced 10 samples
 PLAUSIBILITY_S = LIMITS.plausibility_samples * PERIOD_S + TEN_PERIODS_S
-VACUUM_PLAUSIBILITY_S = LIMITS.plausibility_samples_vacuum * PERIOD_S + TEN_PERIODS_S
+# a vacuum loss counts from the valve failing to follow, which the judge reads off ECU_Status (10 ms): it
+# takes the earliest moment that status period allows, so what it measures is up to one status period
+# longer than what the ECU took, and the upper bound allows that period (without it, 8 of 20 units
+# missed it by 1-3 ms while the ECU took the same 2000 samples on all of them)
+STATUS_PERIOD_S = 0.010
+VACUUM_PLAUSIBILITY_S = LIMITS.plausibility_samples_vacuum * PERIOD_S + TEN_PERIODS_S + STATUS_PERIOD_S
 # lower bounds: a monitor confirms on its n-th sample, not before; the first may fall up to a period
 # after the injection, so n - 1 periods (a debounce of 10 samples: at least 9 ms)
 ELECTRICAL_MIN_S = (LIMITS.sensor_debounce - 1) * PERIOD_S
@@ -42,7 +47,7 @@ ECU_STALL_S = 0.2  # a stall the ECU's watchdog must confirm (as SIGSTOP for 200
 ENGINE_MIN_S = LIMITS.engine_timeout_s - 0.010  # the timeout, less one ENG_Status period
 ACTUATOR_FLAG_MIN_S = 9 * PERIOD_S  # driver flags are debounced 10 samples
 PLAUSIBILITY_MIN_S = (LIMITS.plausibility_samples - 1) * PERIOD_S
-VACUUM_PLAUSIBILITY_MIN_S = (LIMITS.plausibility_samples_vacuum - 1) * PERIOD_S - 0.010  # start: one status period
+VACUUM_PLAUSIBILITY_MIN_S = (LIMITS.plausibility_samples_vacuum - 1) * PERIOD_S  # measured >= taken (see above)
 
 # the bounds a file names ([fault_case] within = "electrical", not_before = "feedback_lost"), in seconds
 WITHIN_S: dict[str, float] = {

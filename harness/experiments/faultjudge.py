@@ -84,7 +84,9 @@ def judge(case: FaultCase, trace: Trace, safe_duty_pct: float, t0: float = 0.0) 
         start = _first(t_v, (volts < LIMITS.sensor_low_v) | (volts > LIMITS.sensor_high_v), injected)
     elif case.bound_from == "tracking":
         # the vacuum monitor counts while the tracking error exceeds its limit at full vacuum (duty <= 5 %);
-        # read off ECU_Status (10 ms), so the start is known to one status period, which the bound allows
+        # read off ECU_Status (10 ms): the earliest start that status period allows, so the latency measured
+        # is at least the ECU's and at most one status period more, which the row's upper bound allows
+        # (harness.experiments.faultcases.VACUUM_PLAUSIBILITY_S)
         t_s, status = trace.message("ECU_Status")
         t_d, dem = trace.signal("Demand_Position")
         demand = dem[np.clip(np.searchsorted(t_d, t_s, side="right") - 1, 0, dem.size - 1)]
