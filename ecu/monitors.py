@@ -215,9 +215,11 @@ class Monitors:
         gap = x.loop_gap_s
         # (DTC, test result, confirmed): the feedback timeout and the watchdog debounce in time, the others
         # confirm what their counter qualified
+        low = (v < lim.sensor_low_v) if in_range_known and v is not None else None
+        high = (v > lim.sensor_high_v) if in_range_known and v is not None else None
         results = (
-            (DtcId.SENSOR_RANGE_LOW, (v < lim.sensor_low_v) if in_range_known and v is not None else None, True),
-            (DtcId.SENSOR_RANGE_HIGH, (v > lim.sensor_high_v) if in_range_known and v is not None else None, True),
+            (DtcId.SENSOR_RANGE_LOW, low, True),
+            (DtcId.SENSOR_RANGE_HIGH, high, True),
             (
                 DtcId.FEEDBACK_TIMEOUT,
                 (x.feedback_overdue or not x.feedback_fresh) if seen else None,
@@ -247,10 +249,8 @@ class Monitors:
         # of range reads a valve that runs away from the demand, and the plausibility counter, which had
         # been counting that, would confirm first and de-energise instead of driving open)
         tracking = None
-        if x.controlling and in_range_known and not self._sensor_suspect():
-            assert v is not None  # in_range_known
-            if lim.sensor_low_v <= v <= lim.sensor_high_v:
-                tracking = abs(x.demand_pct - x.position_pct) > lim.plausibility_error_pct
+        if x.controlling and low is False and high is False and not self._sensor_suspect():
+            tracking = abs(x.demand_pct - x.position_pct) > lim.plausibility_error_pct
         # a vacuum valve that does not open although full vacuum is commanded
         # has lost its vacuum: that is VACUUM_LOW, not a position fault
         no_vacuum = self.actuator == "vacuum" and x.duty_pct <= 5.0 and tracking is True

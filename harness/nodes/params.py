@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import functools
 import math
 import sys
 import tomllib
@@ -306,17 +307,15 @@ def shipped(name: str) -> Path:
         return Path(path)
 
 
-_SHIPPED_ECU: dict[str, EcuConfig] = {}
-
-
 def ecu_default(actuator: str = "electric") -> EcuConfig:
     """What the ECU is flashed with when nobody says otherwise: for the electric actuator the shipped
     calibration (``ecu-electric.toml``: identified on the reference unit and designed from it, ``make
     calibration``), not the controller's built-in parameters; for the vacuum actuator, which has no
-    identified calibration yet, the ECU's own defaults.  Read once per process."""
-    if actuator != "electric":
-        return EcuConfig(actuator=actuator)
-    cfg = _SHIPPED_ECU.get(actuator)
-    if cfg is None:
-        cfg = _SHIPPED_ECU[actuator] = load_calibration(shipped("ecu-electric.toml"))
-    return cfg
+    identified calibration yet, the ECU's own defaults."""
+    return _shipped_electric() if actuator == "electric" else EcuConfig(actuator=actuator)
+
+
+@functools.cache
+def _shipped_electric() -> EcuConfig:
+    """``ecu-electric.toml``, read once per process (an EcuConfig is frozen: one instance serves all)."""
+    return load_calibration(shipped("ecu-electric.toml"))
