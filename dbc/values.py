@@ -38,6 +38,7 @@ class DemandRequest(enum.IntEnum):
     AUTOFIND = 1
     CLEAR_DTC = 2
     RESET_STATS = 3
+    PLANT_LEARN = 4
 
 
 class StatusMode(enum.IntEnum):

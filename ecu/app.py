@@ -15,7 +15,11 @@ Modes (ECU_Status.Status_Mode):
   at start-up (``EcuConfig.autofind_at_start``) or on Demand_Request
   AUTOFIND; the position controller is off meanwhile, the demand waits.  A
   found pair of stops becomes the calibration (source "autofind"); a failed
-  find keeps the previous one and sets ``learn_failed``.
+  find keeps the previous one and sets ``learn_failed``.  On Demand_Request
+  PLANT_LEARN the electric ECU learns its motor instead (:mod:`ecu.plantlearn`:
+  a hold, square pulses, the fit of eq. 1) and redesigns its controller for
+  the model it found (:mod:`ecu.adapt`); that model is what it keeps across
+  starts (``EcuConfig.plant``, its non-volatile memory).
 
 The measured position passes the pulsation filter of eq. (13)
 (:mod:`ecu.pulsation`), retuned from ENG_Status; the controller is told its
@@ -38,9 +42,13 @@ from typing import Any
 
 from dbc import values
 from dbc.errors import ConfigError
+from ecu.adapt import adapt
 from ecu.autofind import AutoFind, AutoFindParams, LearnState
 from ecu.diagnostics import DiagnosticLimits, Dtc, E2EState, E2EStateMachine
+from ecu.electric import ElectricControllerParams
+from ecu.ident import Model
 from ecu.monitors import Monitors, Reaction
+from ecu.plantlearn import PlantLearn, PlantLearnParams
 from ecu.pulsation import PulsationFilter, PulsationParams
 from ecu.registry import DEFAULT_CONTROLLER, make_controller
 from ecu.security import Security
@@ -91,6 +99,8 @@ class EcuConfig:
     autofind_at_start: bool = False  # learn the stops before anything else (nothing stored yet)
     pulsation: PulsationParams | None = field(default_factory=PulsationParams)  # None: no filter
     authenticated: bool = False  # the bench uses a key: the actuator drops forged WG_Command itself (ecu.security)
+    plant_learn: PlantLearnParams = field(default_factory=PlantLearnParams)
+    plant: Model | None = None  # the motor model learned on this unit (non-volatile memory); None: not learned
 
 
 class EcuApp:
@@ -102,6 +112,12 @@ class EcuApp:
         if name is None:
             known = ", ".join(sorted(DEFAULT_CONTROLLER))
             raise ConfigError(f"unknown actuator {cfg.actuator!r}; choose from {known}")
+        self._controller_name = name
+        self.autofind_params = cfg.autofind
+        self.plant: Model | None = None  # the learned model the controller is designed for
+        self.plant_learn: PlantLearn | None = None
+        self._plant_pending = False
+        self.plant_reason = ""  # why the last plant learning failed ("" if it did not)
         self.controller = make_controller(name, cfg.controller_params)
         safe = cfg.safe_open_duty_pct if cfg.safe_open_duty_pct is not None else SAFE_OPEN_DUTY_PCT.get(cfg.actuator)
         if safe is None:
@@ -142,6 +158,8 @@ class EcuApp:
         self.pulsation = PulsationFilter(cfg.pulsation) if use_filter else None
         # a controller that can compensate the filter's lag says so with this method
         self._set_lag: Callable[[float], None] | None = getattr(self.controller, "set_measurement_lag", None)
+        if cfg.plant is not None:
+            self._adopt_plant(cfg.plant)
         self.voltage_f: float | None = None  # pulsation-filtered sensor voltage
         self._engine_new = False  # an ENG_Status since the last retune
         self._engine_fresh: bool | None = None  # None: not tuned yet
@@ -177,6 +195,8 @@ class EcuApp:
             self.reset_stats = True
         elif request == Request.AUTOFIND and self._can_autofind and self.autofind is None:
             self._autofind_pending = True
+        elif request == Request.PLANT_LEARN:
+            self.request_plant_learn()
 
     def clear_dtcs(self) -> None:
         """ClearDiagnosticInformation: every DTC, the monitors' and the intrusion monitors'."""
@@ -236,6 +256,8 @@ class EcuApp:
         self._filter(t, self.voltage_v)
         if self.autofind is not None and (reaction >= Reaction.DRIVE_OPEN or not fresh):
             self._end_autofind(t, "safe state (a fault, or feedback lost) during the find")
+        if self.plant_learn is not None and (reaction >= Reaction.DRIVE_OPEN or not fresh):
+            self._end_plant_learn(t, "safe state (a fault, or feedback lost) during the plant learning")
         if reaction is Reaction.DEENERGISE:
             return self._output(Mode.SAFE_STATE, False, 50.0)
         if reaction is Reaction.DRIVE_OPEN or not fresh:
@@ -259,11 +281,14 @@ class EcuApp:
 
     def _control(self, t: float, measured: float) -> tuple[bool, float]:
         """Closed- or open-loop control, when no fault intervenes."""
+        raw = measured
         if self.voltage_f is not None:
             measured = self.calibration.position(self.voltage_f)
         self.position_pct = measured
         if self._autofind_pending or self.autofind is not None:
             return self._autofind_step(t)
+        if self._plant_pending or self.plant_learn is not None:
+            return self._plant_step(t, raw, measured)
         ctl = self.controller
         if self.demand_mode is DemandMode.POSITION:
             if self.mode is not Mode.POSITION_CONTROL:
@@ -279,7 +304,7 @@ class EcuApp:
     def _autofind_step(self, t: float) -> tuple[bool, float]:
         """One sample of the end-stop find; the calibration changes when it is done."""
         if self.autofind is None:
-            self.autofind = AutoFind(t, self.cfg.autofind)
+            self.autofind = AutoFind(t, self.autofind_params)
             self._autofind_pending = False
             self.learn_failed = False
         af = self.autofind
@@ -303,6 +328,55 @@ class EcuApp:
         else:
             self.learn_failed = True  # a diagnostic, not a hang: the previous calibration stays
             self.learn_reason = af.reason
+
+    def _plant_step(self, t: float, raw: float, measured: float) -> tuple[bool, float]:
+        """One sample of the plant learning (:meth:`PlantLearn.command`)."""
+        pl = self.plant_learn
+        if pl is None:
+            pl = self.plant_learn = PlantLearn(t, self.cfg.plant_learn)
+            self._plant_pending = False
+            self.plant_reason = ""
+            self.controller.reset(measured)
+        out = pl.command(self.controller, t, raw, measured)
+        if pl.finished:
+            self._end_plant_learn(t, pl.reason)
+        return self._output(Mode.AUTOFIND, True, out)
+
+    def _end_plant_learn(self, t: float, reason: str) -> None:
+        pl = self.plant_learn
+        if pl is None:
+            return
+        pl.abort(t, reason)
+        self.plant_learn = None
+        if pl.model is not None:
+            self._adopt_plant(pl.model)
+        else:
+            self.plant_reason = pl.reason
+
+    def _adopt_plant(self, model: Model) -> None:
+        """Redesign the controller (and the end-stop find's feed-forward) for a learned model."""
+        params = getattr(self.controller, "p", None)  # adapt() replaces every plant-dependent setting
+        if not isinstance(params, ElectricControllerParams):
+            self.plant_reason = "this controller has no model to adapt"
+            return
+        adapted, self.autofind_params = adapt(params, self.cfg.autofind, model)
+        self.controller = make_controller(self._controller_name, adapted)
+        self._set_lag = getattr(self.controller, "set_measurement_lag", None)
+        if self._set_lag is not None and self.pulsation is not None:
+            self._set_lag(self.pulsation.tau_s)
+        self.plant = model
+
+    def request_plant_learn(self) -> bool:
+        """Ask for the motor to be learned (as Demand_Request PLANT_LEARN does); False if it cannot be."""
+        if self.cfg.actuator != "electric":
+            return False
+        if self.plant_learn is None and self.autofind is None:
+            self._plant_pending = True
+        return True
+
+    @property
+    def plant_learning(self) -> bool:  # the motor is being learned (or is about to be)
+        return self._plant_pending or self.plant_learn is not None
 
     def request_autofind(self) -> bool:
         """Ask for an end-stop find (as Demand_Request AUTOFIND does); False if this actuator has none."""

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ecu.ident import simulate
 from ecu.model import continuous_model, zoh
 from emulator.unit import draw_unit
-from harness.experiments.ident import TS, identify, simulate
+from harness.experiments.ident import TS, identify
 
 
 def test_simulate_equals_the_state_space_recursion() -> None:

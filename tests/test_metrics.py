@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from dbc.errors import ConfigError
-from harness.analysis.metrics import StepSpec, model_fit, ripple_rms, step_metrics
+from ecu.ident import model_fit
+from harness.analysis.metrics import StepSpec, ripple_rms, step_metrics
 
 
 def test_first_order_step_has_textbook_metrics() -> None:

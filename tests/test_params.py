@@ -132,23 +132,27 @@ def test_verify_prints_a_pass_table(tmp_path: Path) -> None:
     assert "fig14 @0.5s 80->25%" in text and "units stable" in text and "run time" in text
 
 
+@pytest.mark.parametrize("learn", [False, True])
 def test_verify_names_a_command_that_reruns_its_worst_unit_exactly(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], learn: bool
 ) -> None:
     """The printed command re-runs the worst unit's worst scenario with the noise seed and calibration
-    verify used: its step shows the figures verify found for that unit, to the last digit printed."""
+    verify used (and, with --learn, after the same plant learning): its step shows the figures verify
+    found for that unit, to the last digit printed."""
     import re
     import shlex
 
     cal = params.shipped("ecu-electric.toml")
-    assert main(["verify", str(cal), "--population", "3", "--out", str(tmp_path), "--worst", "1", "-q"]) == 3
+    flags = ["--learn"] if learn else []
+    assert main(["verify", str(cal), "--population", "3", "--out", str(tmp_path), "--worst", "1", "-q", *flags]) == 3
     out = capsys.readouterr().out
     command = re.search(r"worst unit file: \S+  \((wgbench run .*)\)", out)
     assert command, out
-    worst_unit = verify(params.load_calibration(cal), 3).worst(1)[0]
+    worst_unit = verify(params.load_calibration(cal), 3, learn=learn).worst(1)[0]
     worst = max(worst_unit.steps, key=lambda s: s.score)
     argv = shlex.split(command.group(1))[1:]
     assert argv[:2] == ["run", worst.scenario] and "--calibration" in argv
+    assert ("--learn" in argv) is learn
     main(argv)
     rerun = capsys.readouterr().out
     line = next(x for x in rerun.splitlines() if x.strip().startswith(f"{worst.t_s:.2f} "))

@@ -41,6 +41,7 @@ MODULES: tuple[str, ...] = (
     "emulator.sensor",
     "emulator.engine",
     "emulator.step",
+    "ecu.plantsim",
     "ecu.observer",
     "ecu.softlanding",
     "ecu.electric",

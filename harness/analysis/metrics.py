@@ -104,18 +104,6 @@ def _first_crossing(t: Array, frac: Array, level: float) -> float:
     return float(t[idx[0]]) if idx.size else math.inf
 
 
-def model_fit(y: Array, y_hat: Array) -> float:
-    """Eq. (2): fit = 100 (1 - ||y - y_hat|| / ||y - mean(y)||), in %."""
-    y = np.asarray(y, dtype=float)
-    y_hat = np.asarray(y_hat, dtype=float)
-    if y.shape != y_hat.shape or y.size < 2:
-        raise ConfigError("model fit needs two series of the same length >= 2")
-    denom = float(np.linalg.norm(y - y.mean()))
-    if denom == 0.0:
-        raise ConfigError("model fit is undefined for a constant measurement")
-    return 100.0 * (1.0 - float(np.linalg.norm(y - y_hat)) / denom)
-
-
 def ripple_rms(t: Array, y: Array, f_hz: float, fs_hz: float = 1000.0, half_width_hz: float = 4.0) -> float:
     """RMS of the component of ``y(t)`` at ``f_hz``, from a Welch spectrum (for the PWM ripple of eq. 13).
 

@@ -27,6 +27,16 @@ def add_calibration_argument(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_learn_argument(p: argparse.ArgumentParser) -> None:
+    """``--learn``: the ECU learns its motor on the unit first (Demand_Request PLANT_LEARN, engine off)."""
+    p.add_argument(
+        "--learn",
+        action="store_true",
+        help="the ECU first learns its motor on the unit (its own bench run, engine off, as at the end of the line) "
+        "and starts designed for the model it found",
+    )
+
+
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """``identify``, ``design`` and ``verify``."""
     help_text = "identify eq. (1) from square PWM pulses (or a log) and write a model file with its fit (eq. 2)"
@@ -88,6 +98,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         "--spread", type=Path, metavar="FILE", help="file with a [spread] section (default spread otherwise)"
     )
     p.add_argument("--jobs", type=positive_int, default=1, help="processes (default 1)")
+    add_learn_argument(p)
     p.add_argument("--worst", type=positive_int, default=3, help="worst units to write unit files for (default 3)")
     p.add_argument("--out", type=Path, default=Path("."), help="folder for the worst units' files (default .)")
     p.add_argument(
@@ -182,7 +193,8 @@ def _verify(args: argparse.Namespace) -> int:
     cfg = params.load_calibration(path)
     spread = params.load_spread(args.spread) if args.spread else None
     base = params.load_unit(args.unit)[0] if args.unit else None
-    print(f"verify {path} on {args.population} units (population seed {args.seed}, {args.jobs} process(es))")
+    learning = ", each ECU first learning its motor" if args.learn else ""
+    print(f"verify {path} on {args.population} units (population seed {args.seed}, {args.jobs} process(es){learning})")
 
     with progress("units", args.population, quiet=args.quiet) as advance:
         told = [0]
@@ -191,9 +203,18 @@ def _verify(args: argparse.Namespace) -> int:
             advance(n - told[0])
             told[0] = n
 
-        pop = verify(cfg, args.population, seed=args.seed, spread=spread, base=base, jobs=args.jobs, progress=done)
+        pop = verify(
+            cfg,
+            args.population,
+            seed=args.seed,
+            spread=spread,
+            base=base,
+            jobs=args.jobs,
+            progress=done,
+            learn=args.learn,
+        )
     worst = pop.worst(args.worst)
     print(format_table(pop, worst))
-    for f, command in write_worst(pop, args.out, args.worst, args.seed, args.calibration):
+    for f, command in write_worst(pop, args.out, args.worst, args.seed, args.calibration, learn=args.learn):
         print(f"worst unit file: {f}  ({command})")
     return 0 if all(u.passed for u in pop.units) else 3

@@ -10,9 +10,11 @@ from typing import TYPE_CHECKING
 
 from dbc.errors import BenchError
 from harness.cli.args import add_bus_arguments, add_output_arguments, add_seed_argument, positive_float
-from harness.cli.identify import add_calibration_argument, add_unit_argument
+from harness.cli.identify import add_calibration_argument, add_learn_argument, add_unit_argument
 
 if TYPE_CHECKING:
+    from ecu.app import EcuConfig
+    from emulator.unit import Unit
     from harness.experiments.spec import Scenario, ScenarioResult
 
 
@@ -28,6 +30,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     add_seed_argument(p, None, "unit and noise seed (default: the file's seed, else 1)")
     add_unit_argument(p)
     add_calibration_argument(p)
+    add_learn_argument(p)
     p.add_argument("--log", type=Path, help="record every frame (.log candump, .asc, .blf, ... by extension)")
     p.add_argument("--plot", type=Path, help="write a plot in the paper's layout (.png)")
     p.add_argument("--report", type=Path, metavar="FILE", help="also write a self-contained HTML report")
@@ -96,6 +99,8 @@ def _run(args: argparse.Namespace) -> int:
             )
         kwargs["unit"] = unit
     cfg = params.load_calibration(args.calibration) if args.calibration is not None else None
+    if args.learn:
+        cfg = _learn_first(args, scenario, seed, kwargs.get("unit"), cfg)
     if args.plot:
         from harness.analysis.plot import plot_format
 
@@ -129,6 +134,31 @@ def _run(args: argparse.Namespace) -> int:
 
         emit(run_json(result, args.log, args.plot))
     return 0 if result.passed else 3
+
+
+def _learn_first(
+    args: argparse.Namespace, scenario: Scenario, seed: int, unit: Unit | None, cfg: EcuConfig | None
+) -> EcuConfig | None:
+    """``--learn``: the ECU learns its motor on the unit first (its own bench run); the configuration it keeps."""
+    from harness.experiments.learn import learn_plant, with_plant
+
+    if args.bus is not None:
+        raise BenchError("--learn runs in simulated time only (on a bus, send Demand_Request PLANT_LEARN)")
+    if scenario.actuator != "electric":
+        raise BenchError(f"--learn: scenario {scenario.name} is {scenario.actuator}; only the electric ECU learns")
+    learned = learn_plant(unit, cfg, seed=seed)
+    m = learned.model
+    if not args.json:
+        if m is None:
+            print(f"plant learning refused ({learned.reason}): the ECU runs on its calibration")
+        else:
+            print(
+                f"plant learned in {learned.duration_s:.2f} s: K_motor {m.K_motor:.2f} %/s per %, "
+                f"T_motor {m.T_motor * 1e3:.1f} ms, dead time {m.L_motor * 1e3:.1f} ms, "
+                f"friction {m.friction_coulomb_pct:.2f} % (Coulomb) / {m.friction_static_pct:.2f} % (static), "
+                f"fit {m.fit_ident_pct:.1f} %"
+            )
+    return with_plant(cfg, m) if m is not None else cfg
 
 
 def _run_realtime(args: argparse.Namespace, scenario: Scenario, seed: int) -> ScenarioResult:

@@ -18,20 +18,18 @@ from overshooting), and the constants of the features that depend on the plant: 
 time constant) and the end-stop find's feed-forward gain, friction and
 look-ahead (dead time + time constant + half its speed window).
 
-Numbers are rounded to what an identification resolves (0.1 %/s per % on
-K, 0.1 ms on T, whole samples on the dead time, 0.1 % PWM on friction), so a
-re-identification of the same unit gives the same calibration.
+The plant-dependent part is :func:`ecu.adapt.adapt`, the rule the ECU also
+applies on line to the model it learns on its own unit (:mod:`ecu.plantlearn`).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
+from ecu.adapt import adapt
 from ecu.app import EcuConfig
 from ecu.autofind import AutoFindParams
 from ecu.electric import ElectricControllerParams
-from ecu.softlanding import SoftLandingParams
 from harness.nodes.params import Model
 
 REF_WN = 40.0  # rad/s: 2 % of a step in 0.15 s plus the dead time, within fig. 14's 0.3 s
@@ -65,33 +63,14 @@ def design(model: Model, base: EcuConfig | None = None) -> EcuConfig:
     """The ECU configuration designed for ``model`` (other settings from ``base``, default the ECU's)."""
     base = base or EcuConfig()
     ctl = base.controller_params if isinstance(base.controller_params, ElectricControllerParams) else None
-    ctl = ctl or ElectricControllerParams()
-    ts = ctl.Ts
-    K = round(model.K_motor, 1)
-    T = round(model.T_motor, 4)
-    delay = max(0, round(model.L_motor / ts))
-    friction = round(model.friction_coulomb_pct, 1)
-    lag = delay * ts + T  # dead time + motor time constant
-    soft = replace(ctl.soft_landing or SoftLandingParams(), lookahead_s=round(lag, 3))
-    params = replace(
-        ctl,
-        K_motor=K,
-        T_motor=T,
-        delay_steps=delay,
-        friction_ff_pct=friction,
+    ctl = replace(
+        ctl or ElectricControllerParams(),
         ref_wn=REF_WN,
         qi=QI,
         integral_band_pct=INTEGRAL_BAND_PCT,
         integral_speed_max_pct_s=INTEGRAL_SPEED_MAX_PCT_S,
         stall_integral_gain=STALL_INTEGRAL_GAIN,
         breakaway_cut=BREAKAWAY_CUT,
-        soft_landing=soft if ctl.soft_landing is not None else None,
     )
-    af = base.autofind or AutoFindParams()
-    autofind = replace(
-        af,
-        K_motor=-K,
-        friction_pct=friction,
-        lookahead_s=math.ceil((lag + 0.5 * af.deriv_window_s) * 100.0 - 1e-9) / 100.0,  # to 10 ms, upwards
-    )
+    params, autofind = adapt(ctl, base.autofind or AutoFindParams(), model)  # the rule the ECU applies on line
     return replace(base, actuator="electric", controller=None, controller_params=params, autofind=autofind)

@@ -7,7 +7,9 @@ through the bench like any other demand (WG_Demand in OPEN_LOOP mode), the
 position is what the ECU would see (WG_Feedback voltage through the unit's
 calibration), and the model is simulated by the same ZOH discretisation the
 controller uses (eq. 5).  K and T come from ``scipy.optimize.least_squares``
-on the identification pulses, the dead time from a grid over whole samples.
+on the identification pulses, the dead time from a grid over whole samples:
+:func:`ecu.ident.fit_model`, the fit the ECU's own plant learning runs
+(:mod:`ecu.plantlearn`).
 
 Eq. (1) says 50 % PWM is no torque; a unit with a return spring is not
 balanced at 50 %: left at 50 % it drifts to its open stop.  So, as on a
@@ -20,7 +22,6 @@ force) and reports it.
 from __future__ import annotations
 
 import contextlib
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,14 +29,13 @@ from typing import Any
 import can
 import cantools
 import numpy as np
-import scipy.optimize
-import scipy.signal
 
 from dbc.codec import DBC_PATH
 from dbc.errors import ConfigError
-from ecu.model import Array, continuous_model, zoh
+from ecu.ident import fit_model  # simulate: the linear eq. (1), for the tests
+from ecu.model import Array
+from ecu.plantlearn import PULSES
 from emulator.unit import Unit
-from harness.analysis.metrics import model_fit
 from harness.buses.logformats import mf4_ready
 from harness.nodes.params import Model
 from harness.sim import SimBench, run_in_sim_time
@@ -43,10 +43,7 @@ from harness.sim import SimBench, run_in_sim_time
 TS = 0.001
 
 # (duration s, duty deviation %): pulses of both signs around the holding duty, as in fig. 1
-IDENT_PULSES: tuple[tuple[float, float], ...] = (
-    (0.20, 0.0), (0.06, 18.0), (0.20, 0.0), (0.06, -18.0), (0.15, 0.0), (0.04, 24.0), (0.20, 0.0),
-    (0.04, -24.0), (0.20, 0.0), (0.08, 12.0), (0.15, 0.0), (0.08, -12.0), (0.20, 0.0),
-)  # fmt: skip
+IDENT_PULSES = PULSES  # the ECU's own plant learning plays the same (ecu.plantlearn)
 VALID_PULSES: tuple[tuple[float, float], ...] = (
     (0.20, 0.0), (0.05, -15.0), (0.10, 0.0), (0.05, 15.0), (0.20, 0.0), (0.10, 9.0), (0.15, 0.0),
     (0.10, -9.0), (0.20, 0.0), (0.03, 30.0), (0.20, 0.0), (0.03, -30.0), (0.20, 0.0),
@@ -55,35 +52,6 @@ VALID_PULSES: tuple[tuple[float, float], ...] = (
 
 # the result of an identification (also what a model file holds)
 Identified = Model
-
-
-def simulate(K: float, T: float, delay_steps: int, duty: Array, x0: float, u0: float = 0.0) -> Array:
-    """Position of eq. (1) sampled every TS for the duty sequence (ZOH, eq. 5), starting at rest at x0.
-
-    ``u0`` is an input offset: the model's input is ``duty - 50 - u0``.
-    """
-    A, B, C = continuous_model(K, T)
-    F, G = zoh(A, B, TS)
-    b, a = scipy.signal.ss2tf(F, G, C, np.zeros((1, 1)))
-    u = np.concatenate([np.zeros(delay_steps), duty - 50.0 - u0])[: duty.size]
-    return x0 + scipy.signal.lfilter(b[0], a, u)
-
-
-def fit_eq1(duty: Array, pos: Array, delays: range = range(0, 31)) -> tuple[float, float, int, float]:
-    """Least-squares K, T, u0 and the best whole-sample dead time for one record."""
-    best: tuple[float, float, int, float, float] | None = None
-    for d in delays:
-        res = scipy.optimize.least_squares(
-            lambda p, d=d: simulate(p[0], p[1], d, duty, pos[0], p[2]) - pos,
-            x0=[-15.0, 0.03, 0.0],
-            bounds=([-200.0, 1e-3, -20.0], [-0.1, 1.0, 20.0]),
-        )
-        cost = float(res.cost)
-        if best is None or cost < best[4]:
-            best = (float(res.x[0]), float(res.x[1]), d, float(res.x[2]), cost)
-    if best is None:
-        raise ValueError("fit_eq1 needs at least one candidate delay")
-    return best[0], best[1], best[2], best[3]
 
 
 async def holding_duty(bench: SimBench, position_pct: float = 50.0) -> float:
@@ -115,100 +83,6 @@ def open_loop_response(bench: SimBench, t0: float) -> tuple[Array, Array]:
     # the duty commanded at (or just before) each feedback sample
     idx = np.searchsorted(t_cmd, t_fb[keep], side="right") - 1
     return duty_cmd[np.clip(idx, 0, duty_cmd.size - 1)], pos
-
-
-def simulate_friction(
-    K: float, T: float, fc: float, delay_steps: int, duty: Array, x0: float, u0: float = 0.0
-) -> Array:
-    """Eq. (1) with Coulomb friction ``fc`` (% PWM) on the motor's input, sampled every TS from rest at x0.
-
-    The speed follows the first-order lag exactly over each sample (ZOH), the
-    position integrates it by the trapezoidal rule; the shaft sticks where
-    the drive is within the friction band and its speed would change sign.
-    """
-    n = duty.size
-    drive = -(np.concatenate([np.zeros(delay_steps), duty - 50.0])[:n] - u0)  # closing positive
-    a = math.exp(-TS / T)
-    b = (1.0 - a) * abs(K)
-    out = np.empty(n)
-    x, w = x0, 0.0
-    for k, net in enumerate(drive.tolist()):
-        out[k] = x
-        w_old = w
-        if w == 0.0:
-            if -fc <= net <= fc:
-                continue
-            w = b * (net - fc if net > 0.0 else net + fc)
-        else:
-            nw = a * w + b * (net - fc if w > 0.0 else net + fc)
-            if (nw > 0.0) != (w > 0.0) and -fc <= net <= fc:
-                nw = 0.0
-            w = nw
-        x += 0.5 * (w + w_old) * TS
-    return out
-
-
-FIT_METHOD = (
-    "eq. (1) with Coulomb friction and an input offset, least squares (scipy least_squares) for each whole-sample "
-    "dead time, the best refined by a parabola; 1-sigma from the Jacobian, s^2 (J^T J)^-1"
-)
-
-
-def fit_model(duty: Array, pos: Array, source: str = "", valid: tuple[Array, Array] | None = None) -> Model:
-    """Fit eq. (1) with friction to one record (duty %, position % per TS); validate on ``valid`` (eq. 2)."""
-    if duty.size != pos.size or duty.size < 100:
-        raise ConfigError(f"identification needs >= 100 samples of command and position, got {duty.size}")
-    K0, T0, d0, u00 = fit_eq1(duty, pos)  # the linear fit: a start and the dead time's neighbourhood
-    results: dict[int, tuple[float, Array, Array]] = {}
-    for d in range(max(0, d0 - 2), d0 + 9):
-        res = scipy.optimize.least_squares(
-            lambda p, d=d: simulate_friction(p[0], p[1], p[2], d, duty, pos[0], p[3]) - pos,
-            x0=[K0, T0, 1.0, u00],
-            bounds=([-1000.0, 1e-3, 0.0, -20.0], [-0.1, 1.0, 20.0, 20.0]),
-            x_scale=[10.0, 0.01, 1.0, 1.0],
-            diff_step=3e-2,  # friction makes the cost piecewise smooth: finite differences over a span
-        )
-        results[d] = (float(res.cost), res.x, res.jac)
-    d_best = min(results, key=lambda d: results[d][0])
-    cost, x, jac = results[d_best]
-    K, T, fc, u0 = (float(v) for v in x)
-    dof = max(1, pos.size - 4)
-    s2 = 2.0 * cost / dof
-    try:
-        cov = s2 * np.linalg.inv(jac.T @ jac)
-        std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    except np.linalg.LinAlgError:
-        std = np.full(4, math.inf)
-    # the dead time between whole samples: the vertex of the parabola through the costs around the best
-    L_steps, L_std = float(d_best), 0.5
-    if d_best - 1 in results and d_best + 1 in results:
-        c_m, c_0, c_p = results[d_best - 1][0], cost, results[d_best + 1][0]
-        curv = c_m - 2.0 * c_0 + c_p
-        if curv > 0.0:
-            L_steps = d_best - 0.5 * (c_p - c_m) / curv
-            L_std = max(0.1, math.sqrt(s2 / curv))  # cost rises by s^2/2 one sigma away
-    fit_id = model_fit(pos, simulate_friction(K, T, fc, d_best, duty, pos[0], u0))
-    fit_va = 0.0
-    if valid is not None:
-        vd, vp = valid
-        fit_va = model_fit(vp, simulate_friction(K, T, fc, d_best, vd, vp[0], u0))
-    return Model(
-        K_motor=K,
-        T_motor=T,
-        L_motor=L_steps * TS,
-        u0_pct=u0,
-        friction_coulomb_pct=fc,
-        K_motor_std=float(std[0]),
-        T_motor_std=float(std[1]),
-        L_motor_std=L_std * TS,
-        friction_coulomb_std=float(std[2]),
-        fit_ident_pct=fit_id,
-        fit_valid_pct=fit_va,
-        samples=int(pos.size),
-        Ts=TS,
-        source=source,
-        method=FIT_METHOD,
-    )
 
 
 def identify(

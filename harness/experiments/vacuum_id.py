@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ecu import vacuum
-from harness.analysis.metrics import model_fit
+from ecu.ident import model_fit
 from harness.experiments.ident import open_loop_response
 from harness.sim import SimBench, run_in_sim_time
 

@@ -28,8 +28,10 @@ from pathlib import Path
 import numpy as np
 
 from ecu.app import EcuConfig
+from ecu.ident import Model
 from emulator.unit import Unit, draw_unit
 from harness.analysis.metrics import StepMetrics
+from harness.experiments.learn import learn_plant, with_plant
 from harness.experiments.scenarios import FIG14_SPEC, ScenarioResult, get, run_scenario
 from harness.nodes.params import Spread, dump_unit
 
@@ -107,6 +109,8 @@ class UnitVerdict:
     index: int
     unit: Unit
     steps: tuple[StepVerdict, ...]
+    plant: Model | None = None  # what the ECU learned on the unit (None: not learned, or refused)
+    learn_reason: str = ""  # why a plant learning left no model
 
     @property
     def passed(self) -> bool:
@@ -133,17 +137,27 @@ def _stable(result: ScenarioResult) -> list[bool]:
     return out
 
 
-def verify_unit(index: int, unit: Unit, config: EcuConfig | None, seed: int = 0) -> UnitVerdict:
-    """Run the spec scenarios on one unit."""
+def verify_unit(index: int, unit: Unit, config: EcuConfig | None, seed: int = 0, learn: bool = False) -> UnitVerdict:
+    """Run the spec scenarios on one unit; with ``learn``, after the ECU has learned its motor on it.
+
+    The learning is one bench run of its own (:func:`harness.experiments.learn.learn_plant`, engine
+    off, the unit's noise seed); the ECU keeps the model and starts each scenario designed for it.
+    A learning that the ECU refuses leaves it on its calibration, as a real ECU would run.
+    """
     steps: list[StepVerdict] = []
+    plant, reason = None, ""
+    if learn and (config is None or config.actuator == "electric"):
+        learned = learn_plant(unit, config, seed=run_seed(seed, index))
+        plant, reason = learned.model, learned.reason
+        config = with_plant(config, plant)
     for name in SCENARIOS:
         result = run_scenario(name, seed=run_seed(seed, index), ecu_config=config, unit=unit)
         for step, stable in zip(result.steps, _stable(result), strict=True):
             steps.append(StepVerdict(name, step.t_s, step.metrics, stable))
-    return UnitVerdict(index, unit, tuple(steps))
+    return UnitVerdict(index, unit, tuple(steps), plant, reason)
 
 
-def _verify_one(args: tuple[int, Unit, EcuConfig | None, int]) -> UnitVerdict:
+def _verify_one(args: tuple[int, Unit, EcuConfig | None, int, bool]) -> UnitVerdict:
     return verify_unit(*args)
 
 
@@ -182,11 +196,13 @@ def verify(
     base: Unit | None = None,
     jobs: int = 1,
     progress: Callable[[int], None] | None = None,
+    learn: bool = False,
 ) -> Population:
-    """``config`` on ``n`` units of ``spread`` around ``base`` (``jobs`` processes)."""
+    """``config`` on ``n`` units of ``spread`` around ``base`` (``jobs`` processes); with ``learn``,
+    each unit's ECU first learns its motor (:func:`verify_unit`)."""
     units = draw_population(n, seed, spread, base)
     t0 = time.perf_counter()
-    work = [(i, u, config, seed) for i, u in enumerate(units)]
+    work = [(i, u, config, seed, learn) for i, u in enumerate(units)]
     verdicts: list[UnitVerdict] = []
     if jobs <= 1:
         for w in work:
@@ -208,7 +224,7 @@ def run_seed(population_seed: int, index: int) -> int:
 
 
 def write_worst(
-    pop: Population, out: Path, k: int = 3, seed: int = 0, calibration: Path | str | None = None
+    pop: Population, out: Path, k: int = 3, seed: int = 0, calibration: Path | str | None = None, learn: bool = False
 ) -> list[tuple[Path, str]]:
     """A unit file for each of the ``k`` worst units, and the command that re-runs its worst step's
     scenario exactly as verify ran it (the unit, its noise seed, the calibration)."""
@@ -221,6 +237,8 @@ def write_worst(
         command = f"wgbench run {worst.scenario} --unit {path} --seed {run_seed(seed, v.index)}"
         if calibration is not None:
             command += f" --calibration {calibration}"
+        if learn:
+            command += " --learn"
         written.append((path, command))
     return written
 

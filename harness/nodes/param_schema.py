@@ -13,6 +13,7 @@ from ecu.autofind import AutoFindParams
 from ecu.diagnostics import DiagnosticLimits
 from ecu.direction_aware import DirectionAwareParams
 from ecu.electric import ElectricControllerParams
+from ecu.ident import Model
 from ecu.lambda_pi import LambdaPIParams
 from ecu.pulsation import PulsationParams
 from ecu.registry import CONTROLLER_PARAMS, DEFAULT_CONTROLLER
@@ -24,34 +25,6 @@ from emulator.vacuum import VacuumParams
 
 Range = tuple[float, float, str]  # (lowest, highest, unit)
 INF = math.inf
-
-
-@dataclass(frozen=True)
-class Model:
-    """An identified model of eq. (1) (electric), in the ECU's position-% coordinates.
-
-    ``*_std`` are 1-sigma uncertainties from the least-squares Jacobian at the
-    optimum, cov = s^2 (J^T J)^-1 with s^2 the residual variance; residuals
-    are correlated in time, so they understate the spread from unit to unit.
-    The dead time is resolved to whole samples on a grid and refined by a
-    parabola through the cost of its neighbours.
-    """
-
-    K_motor: float  # (%/s) per % PWM, negative: above 50 % opens
-    T_motor: float  # s
-    L_motor: float  # s, dead time
-    u0_pct: float = 0.0  # PWM deviation that balances return spring and exhaust force
-    friction_coulomb_pct: float = 0.0  # % PWM, from the fit's Coulomb friction term
-    K_motor_std: float = 0.0
-    T_motor_std: float = 0.0
-    L_motor_std: float = 0.0
-    friction_coulomb_std: float = 0.0
-    fit_ident_pct: float = 0.0  # eq. (2) on the identification data
-    fit_valid_pct: float = 0.0  # eq. (2) on the validation data (0: none)
-    samples: int = 0
-    Ts: float = 0.001
-    source: str = ""  # where the data came from (a seed, a log file)
-    method: str = ""  # how the fit and its uncertainty were obtained
 
 
 @dataclass(frozen=True)
@@ -212,6 +185,7 @@ RANGES: dict[type, dict[str, Range]] = {
         "T_motor": (1e-4, 1.0, "s"),
         "L_motor": (0.0, 0.2, "s"),
         "friction_coulomb_pct": (0.0, 20.0, "% PWM"),
+        "friction_static_pct": (0.0, 20.0, "% PWM"),
         "Ts": (1e-4, 0.1, "s"),
     },
     Spread: {"stop_pct": (0.0, 25.0, "%"), "sensor_gain_rel": (0.0, 0.5, "")},

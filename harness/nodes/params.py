@@ -161,6 +161,10 @@ class _Reader:
             return self.build(tp, value, key + ".")
         if origin is tuple:
             items = typing.get_args(tp)
+            if len(items) == 2 and items[1] is Ellipsis:  # a list of any length (e.g. of pairs)
+                if not isinstance(value, list) or not value:
+                    raise self.fail(key, f"must be a non-empty list{_range_text(cls, name)}")
+                return tuple(self.value(cls, name, items[0], v, f"{key}[{i}]") for i, v in enumerate(value))
             if not isinstance(value, list) or len(value) != len(items):
                 raise self.fail(key, f"must be a list of {len(items)} numbers{_range_text(cls, name)}")
             return tuple(self.scalar(cls, name, it, v, key) for it, v in zip(items, value, strict=True))

@@ -110,8 +110,8 @@ class VehicleStep:
         self.inject(FaultId.NONE, action=FaultAction.CLEAR_ALL)
 
     def send_request(self, request: int) -> None:
-        """Send Demand_Request once (1 AUTOFIND, 2 CLEAR_DTC, 3 RESET_STATS) in the next WG_Demand."""
-        _check(request, 0, 3, "demand request")
+        """Send Demand_Request once (1 AUTOFIND, 2 CLEAR_DTC, 3 RESET_STATS, 4 PLANT_LEARN) in the next WG_Demand."""
+        _check(request, 0, max(DemandRequest), "demand request")
         self.request = request
 
     def step(self, now: float, k: int, frames: Sequence[Decoded], rx: RxStats, loop: LoopView) -> list[Frame]:

@@ -1,0 +1,182 @@
+"""The ECU learns its motor (ecu.plantlearn) and redesigns its controller for it (ecu.adapt).
+
+Judged on the emulator's truth: the learned model against the unit's own parameters, and the
+scenarios' steps on HIL_Truth.  The units differ from the one the shipped calibration was designed on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ecu.adapt import adapt
+from ecu.app import EcuApp, EcuConfig, Mode
+from ecu.ident import Model, finish_fit, fit_steps, run_steps, simulate_friction
+from ecu.plantlearn import PULSES, PlantLearnParams
+from emulator.unit import Unit
+from harness.experiments.learn import learn_plant, with_plant
+from harness.experiments.verify import draw_population, run_seed, verify_unit
+from harness.nodes import params
+
+
+def _truth(unit: Unit) -> tuple[float, float, float, float, float]:
+    """The unit's K (ECU position-% per s per % PWM), T, dead time as the ECU sees it, Coulomb and
+    static friction, in the ECU's coordinates (the end-of-line calibration maps the stops to 0-100 %)."""
+    e = unit.electric
+    span = (unit.theta_closed - unit.theta_open) / 100.0
+    # the ECU's command reaches the emulator one 1 ms sample after it is computed
+    return -e.K_motor / span, e.T_motor, e.L_motor + 0.001, e.friction_coulomb_pct / span, e.friction_static_pct / span
+
+
+@pytest.fixture(scope="module")
+def slow_heavy() -> Unit:
+    return params.load_unit(params.shipped("electric-slow-heavy.toml"))[0]
+
+
+def test_the_ecu_learns_a_unit_far_from_its_calibration(slow_heavy: Unit) -> None:
+    """K 13 (calibration 20.4), T 36 ms (25.7), dead time 26 ms (20), friction x2: measured on seeds
+    1-3 K within 0.9 %, T within 1.3 %, dead time within 0.2 ms, static friction within 0.6 %; asserted
+    within 3 %, 10 %, 2 ms and 1 %."""
+    K, T, L, fc, fs = _truth(slow_heavy)
+    result = learn_plant(slow_heavy, None, seed=2)
+    m = result.model
+    assert m is not None, result.reason
+    assert abs(m.K_motor / K - 1.0) < 0.03, (m.K_motor, K)
+    assert abs(m.T_motor / T - 1.0) < 0.10, (m.T_motor, T)
+    assert abs(m.L_motor - L) < 0.002, (m.L_motor, L)
+    assert abs(m.friction_coulomb_pct - fc) < 0.5, (m.friction_coulomb_pct, fc)
+    assert m.fit_ident_pct > 95.0
+    assert abs(m.friction_static_pct - fs) < 1.0, (m.friction_static_pct, fs)
+    assert 1.0 < result.duration_s < 6.0
+
+
+def test_the_breakaway_test_measures_static_friction_and_balance() -> None:
+    """Static friction from the duties where the valve breaks away each way: within 0.9 % PWM of the
+    truth on 40 population units (rms 0.35 %); asserted on four of them within 1 %."""
+    for i, unit in enumerate(draw_population(4, 0)):
+        _, _, _, _, fs = _truth(unit)
+        m = learn_plant(unit, None, seed=run_seed(0, i)).model
+        assert m is not None
+        assert abs(m.friction_static_pct - fs) < 1.0, (i, m.friction_static_pct, fs)
+
+
+def test_the_learned_model_redesigns_the_controller() -> None:
+    model = Model(K_motor=-13.04, T_motor=0.0352, L_motor=0.0271, friction_coulomb_pct=3.06)
+    app = EcuApp(with_plant(None, model))
+    p = app.controller.p
+    assert (p.K_motor, p.T_motor, p.delay_steps, p.friction_ff_pct) == (-13.0, 0.0352, 27, 3.1)
+    assert p.soft_landing is not None and p.soft_landing.lookahead_s == 0.062
+    assert (app.autofind_params.K_motor, app.autofind_params.friction_pct) == (13.0, 3.1)
+    # what the design does not take from the plant stays the calibration's
+    shipped = params.ecu_default("electric").controller_params
+    kept = ("qi", "ref_wn", "stall_integral_gain", "breakaway_cut", "q1", "q2", "kf_q_speed", "kf_r")
+    assert all(getattr(p, k) == getattr(shipped, k) for k in kept)
+    assert app.plant is model
+    # and without a learned model the ECU runs its calibration as flashed
+    assert EcuApp(params.ecu_default("electric")).controller.p == shipped
+
+
+def test_adapt_is_the_rule_of_the_shipped_design() -> None:
+    """wgbench design and the ECU's on-line redesign share one rule: the shipped calibration is
+    adapt() of the reference model."""
+    ref = params.load_model(params.shipped("reference-model.toml"))
+    cal = params.ecu_default("electric")
+    adapted, af = adapt(cal.controller_params, cal.autofind, ref)
+    assert adapted == cal.controller_params and af == cal.autofind
+
+
+def test_the_stepped_fit_is_the_fit() -> None:
+    """The ECU spreads the fit over its samples, one dead time per step: the same model as in one go."""
+    rng = np.random.default_rng(3)
+    duty = np.concatenate([np.full(round(d / 0.001), 47.0 + dev) for d, dev in PULSES])  # as the ECU plays them
+    pos = simulate_friction(-18.0, 0.03, 2.0, 22, duty, 50.0, -3.0, 0.001, 3.5) + rng.normal(0.0, 0.04, duty.size)
+    steps = fit_steps(duty, pos, 0.001, 3.5)
+    n = 0
+    while True:
+        try:
+            next(steps)
+            n += 1
+        except StopIteration as done:
+            stepped = finish_fit(done.value, duty, pos, 0.001, static_pct=3.5)
+            break
+    whole = finish_fit(run_steps(fit_steps(duty, pos, 0.001, 3.5)), duty, pos, 0.001, static_pct=3.5)
+    assert stepped == whole and n >= 12
+    assert abs(stepped.K_motor / -18.0 - 1.0) < 0.03 and abs(stepped.L_motor - 0.022) < 0.0015
+
+
+def test_an_implausible_model_is_refused_and_the_calibration_stays(slow_heavy: Unit) -> None:
+    cfg = replace(params.ecu_default("electric"), plant_learn=PlantLearnParams(K_max=-15.0))
+    result = learn_plant(slow_heavy, cfg, seed=2)
+    assert result.model is None
+    assert "implausible model: K_motor" in result.reason
+
+
+def test_a_lost_feedback_ends_the_learning_without_a_model() -> None:
+    app = EcuApp(params.ecu_default("electric"))
+    t = 0.0
+    for _ in range(50):
+        app.on_feedback(t, 2.5)
+        app.step(t)
+        t += 0.001
+    assert app.request_plant_learn()
+    for _ in range(100):
+        app.on_feedback(t, 2.5)
+        app.step(t)
+        t += 0.001
+    assert app.plant_learning and app.mode is Mode.AUTOFIND
+    for _ in range(40):  # no feedback: the 20 ms timeout
+        app.step(t)
+        t += 0.001
+    assert not app.plant_learning and app.plant is None
+    assert "feedback lost" in app.plant_reason and app.mode is Mode.SAFE_STATE
+
+
+def test_the_vacuum_ecu_does_not_learn_a_motor() -> None:
+    app = EcuApp(EcuConfig(actuator="vacuum"))
+    assert not app.request_plant_learn()
+    app.on_demand(0.0, 0, 0.0, 4, 50.0)  # Demand_Request PLANT_LEARN from the bus
+    assert not app.plant_learning
+
+
+@pytest.mark.parametrize("index", [1, 2, 10])
+def test_learning_brings_units_into_spec(index: int) -> None:
+    """Units of the population that miss the spec on the shipped calibration and meet it once the ECU
+    has learned them (population seed 0; the verdicts are on the emulator's truth)."""
+    unit = draw_population(index + 1, 0)[index]
+    without = verify_unit(index, unit, None, 0, learn=False)
+    learned = verify_unit(index, unit, None, 0, learn=True)
+    assert not without.passed
+    assert learned.passed and learned.plant is not None
+
+
+def test_learning_is_judged_too() -> None:
+    """A unit the learned ECU still fails (unit 0: static friction 6.1 %, 2.4x the nominal, 24 ms dead
+    time): with learning the verdict can be a failure, and it is."""
+    unit = draw_population(1, 0)[0]
+    assert not verify_unit(0, unit, None, 0, learn=True).passed
+
+
+def test_calibration_files_carry_the_learning_parameters(tmp_path: Path) -> None:
+    cfg = replace(params.ecu_default("electric"), plant_learn=PlantLearnParams(ramp_pct_s=4.0))
+    path = params.dump_calibration(cfg, tmp_path / "c.toml")
+    back = params.load_calibration(path)
+    assert back.plant_learn == cfg.plant_learn and back.plant is None
+
+
+def test_cli_run_learns_first(capsys: pytest.CaptureFixture[str]) -> None:
+    from harness.cli import main
+
+    assert main(["run", "fig15", "--unit", str(params.shipped("electric-slow-heavy.toml")), "--learn"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("plant learned in ") and "K_motor -1" in out and "verdict: PASS" in out
+
+
+def test_cli_learn_is_refused_where_it_cannot_run(capsys: pytest.CaptureFixture[str]) -> None:
+    from harness.cli import main
+
+    assert main(["run", "fig18-l0.8", "--learn"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "only the electric ECU learns" in err[0], err
