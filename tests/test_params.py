@@ -130,6 +130,7 @@ def test_verify_prints_a_pass_table(tmp_path: Path) -> None:
     pop = verify(None, 2, seed=1, spread=Spread(L_motor_s=(0.019, 0.019)))
     text = format_table(pop, pop.worst(1))
     assert "fig14 @0.5s 80->25%" in text and "units stable" in text and "run time" in text
+    assert "units whose every step overshoots <= 5 %: " in text
 
 
 @pytest.mark.parametrize("learn", [False, True])

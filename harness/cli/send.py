@@ -51,6 +51,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         ("clear-dtc", "CLEAR_DTC", "clear the ECU's DTCs"),
         ("autofind", "AUTOFIND", "ask the ECU to learn the end stops again"),
         ("reset-stats", "RESET_STATS", "send Demand_Request RESET_STATS (the ECU does not act on it yet)"),
+        ("plant-learn", "PLANT_LEARN", "ask the electric ECU to learn its motor and redesign its controller"),
     ):
         help_text = f"running bench: {what} (a WG_Demand burst with Demand_Request {request})"
         p = subparsers.add_parser(name, help=help_text, description=help_text)

@@ -253,6 +253,11 @@ def format_table(pop: Population, worst: Sequence[UnitVerdict] = ()) -> str:
     stable = sum(u.stable for u in pop.units)
     lines.append(f"units within spec (every step, every metric): {passed}/{n} ({100.0 * passed / max(n, 1):.1f} %)")
     lines.append(f"units stable: {stable}/{n} ({100.0 * stable / max(n, 1):.1f} %)")
+    calm = sum(all(s.checks["overshoot"] for s in u.steps) for u in pop.units)
+    lines.append(f"units whose every step overshoots <= 5 %: {calm}/{n} ({100.0 * calm / max(n, 1):.1f} %)")
+    refused = [u.index for u in pop.units if u.learn_reason]
+    if refused:
+        lines.append(f"plant learning refused on {len(refused)} unit(s): {', '.join(map(str, refused[:10]))}")
     for v in worst:
         e = v.unit.electric
         s = max(v.steps, key=lambda s: s.score)
