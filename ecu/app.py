@@ -48,7 +48,7 @@ from ecu.diagnostics import DiagnosticLimits, Dtc, E2EState, E2EStateMachine
 from ecu.electric import ElectricControllerParams
 from ecu.ident import Model
 from ecu.monitors import Monitors, Reaction
-from ecu.plantlearn import PlantLearn, PlantLearnParams
+from ecu.plantlearn import FitRunner, PlantLearn, PlantLearnParams
 from ecu.pulsation import PulsationFilter, PulsationParams
 from ecu.registry import DEFAULT_CONTROLLER, make_controller
 from ecu.security import Security
@@ -118,6 +118,7 @@ class EcuApp:
         self.plant_learn: PlantLearn | None = None
         self._plant_pending = False
         self.plant_reason = ""  # why the last plant learning failed ("" if it did not)
+        self.fit_runner: FitRunner | None = None  # the real-time node's background thread for the fit
         self.controller = make_controller(name, cfg.controller_params)
         safe = cfg.safe_open_duty_pct if cfg.safe_open_duty_pct is not None else SAFE_OPEN_DUTY_PCT.get(cfg.actuator)
         if safe is None:
@@ -333,7 +334,7 @@ class EcuApp:
         """One sample of the plant learning (:meth:`PlantLearn.command`)."""
         pl = self.plant_learn
         if pl is None:
-            pl = self.plant_learn = PlantLearn(t, self.cfg.plant_learn)
+            pl = self.plant_learn = PlantLearn(t, self.cfg.plant_learn, self.fit_runner)
             self._plant_pending = False
             self.plant_reason = ""
             self.controller.reset(measured)

@@ -255,6 +255,12 @@ def run_steps(steps: Generator[None, None, Any]) -> Any:
             return done.value
 
 
+def fit_results(duty: Array, pos: Array, ts: float = 0.001, static_pct: float = 0.0) -> FitResults:
+    """:func:`fit_steps` run to its end, in one call (what a background worker runs)."""
+    results: FitResults = run_steps(fit_steps(duty, pos, ts, static_pct))
+    return results
+
+
 def fit_model(
     duty: Array, pos: Array, source: str = "", valid: tuple[Array, Array] | None = None, ts: float = 0.001
 ) -> Model:

@@ -42,14 +42,14 @@ position and the position controller, and gives the duty.
 from __future__ import annotations
 
 import enum
-from collections.abc import Generator
+from collections.abc import Callable, Generator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from dbc.errors import ConfigError
-from ecu.ident import FitResults, Model, finish_fit, fit_steps
+from ecu.ident import FitResults, Model, finish_fit, fit_results, fit_steps
 
 # (duration s, duty deviation %): pulses of both signs around the holding duty, as in fig. 1
 PULSES: tuple[tuple[float, float], ...] = (
@@ -102,10 +102,19 @@ CLOSED_LOOP = frozenset({Phase.HOLD, Phase.REHOLD_1, Phase.REHOLD_2, Phase.FIT})
 HOLD_AVG_S = 0.2  # the holding duty: the mean over the last 0.2 s of the first hold
 
 
-class PlantLearn:
-    """One run of the plant learning; :meth:`command` (or :meth:`step`) once per sample."""
+# runs fn(*args) in the background; what it gives back has done() and result() (concurrent.futures)
+FitRunner = Callable[..., Any]
 
-    def __init__(self, t0: float, params: PlantLearnParams | None = None) -> None:
+
+class PlantLearn:
+    """One run of the plant learning; :meth:`command` (or :meth:`step`) once per sample.
+
+    The fit runs in steps of one dead time per sample (deterministic: simulated time), or, given a
+    ``runner`` (the real-time ECU's background thread), all at once beside the control loop, taken
+    up on the first sample after it is done.
+    """
+
+    def __init__(self, t0: float, params: PlantLearnParams | None = None, runner: FitRunner | None = None) -> None:
         self.p = p = params or PlantLearnParams()
         self.t0 = t0
         self.phase = Phase.HOLD
@@ -132,6 +141,8 @@ class PlantLearn:
         self._duty: list[float] = []
         self._pos: list[float] = []
         self._fit: Generator[None, None, FitResults] | None = None
+        self._runner = runner
+        self._future: Any = None
         self._duty_arr: Any = None
         self._pos_arr: Any = None
         self.t_end: float | None = None
@@ -243,9 +254,24 @@ class PlantLearn:
         self._enter(Phase.FIT, t)
         self._duty_arr = np.asarray(self._duty, dtype=float)
         self._pos_arr = np.asarray(self._pos, dtype=float)
-        self._fit = fit_steps(self._duty_arr, self._pos_arr, self.p.Ts, self.static_pct)
+        duty, pos, ts, static = self._duty_arr, self._pos_arr, self.p.Ts, self.static_pct
+        if self._runner is not None:
+            self._future = self._runner(fit_results, duty, pos, ts, static)
+        else:
+            self._fit = fit_steps(duty, pos, ts, static)
 
     def _fit_step(self, t: float) -> None:
+        if self._future is not None:
+            if not self._future.done():
+                return
+            future, self._future = self._future, None
+            try:
+                results = future.result()
+            except Exception as exc:  # the worker's failure, whatever it is, ends this learning only
+                self._fail(t, f"the fit failed in the background: {type(exc).__name__}: {exc}")
+                return
+            self._accept(t, results)
+            return
         if self._fit is None:
             return
         try:
@@ -290,6 +316,7 @@ class PlantLearn:
         """End an unfinished learn (a fault, feedback lost, a request to stop)."""
         if not self.finished:
             self._fit = None
+            self._future = None  # a background fit still running is left to finish unread
             self._fail(t, reason)
 
     @property

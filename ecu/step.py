@@ -33,6 +33,7 @@ from dbc.step import Frame, LoopView, Transmitter, due, loop_stats_values
 from ecu.app import EcuApp, EcuConfig
 from ecu.diagnostics import Dtc
 from ecu.isotp import IsoTp
+from ecu.plantlearn import FitRunner
 from ecu.uds import Context, UdsServer
 
 RX = ("WG_Feedback", "WG_Demand", "ENG_Status", "UDS_PhysReq", "UDS_FuncReq")
@@ -74,8 +75,10 @@ class EcuStep:
     rx: ClassVar[tuple[str, ...]] = RX
     tx: ClassVar[tuple[str, ...]] = TX
 
-    def __init__(self, codec: Codec, config: EcuConfig | None = None) -> None:
+    def __init__(self, codec: Codec, config: EcuConfig | None = None, fit_runner: FitRunner | None = None) -> None:
         self.app = EcuApp(config)
+        self.fit_runner = fit_runner  # real time: the plant learning's fit beside the loop (ecu.plantlearn)
+        self.app.fit_runner = fit_runner
         self.command_id = codec.frame_id("WG_Command")
         self._foreign = 0  # the port's foreign-frame counts at the last step: all own IDs, WG_Command
         self._foreign_cmd = 0
@@ -174,8 +177,9 @@ class EcuStep:
     def restart(self) -> None:
         """ECUReset: the application starts again (de-energised, INIT) with the calibration it had.
 
-        The learned (or written) calibration and the DTC memory are kept, as a
-        real ECU keeps them in non-volatile memory; a new operation cycle begins.
+        The learned (or written) calibration, the learned motor model and the DTC
+        memory are kept, as a real ECU keeps them in non-volatile memory; a new
+        operation cycle begins.
         """
         old = self.app
         params = getattr(old.controller, "p", old.cfg.controller_params)
@@ -184,8 +188,10 @@ class EcuStep:
             calibration=old.calibration,
             controller_params=params,
             autofind_at_start=old.cfg.autofind_at_start and old.calibration.source == "nominal",
+            plant=old.plant,
         )
         self.app = EcuApp(cfg)
+        self.app.fit_runner = self.fit_runner
         self.app.monitors.new_cycle(old.monitors)
         self.app.security.new_cycle(old.security)
         self.uds.restart()

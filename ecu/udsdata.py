@@ -194,6 +194,35 @@ def _did_landing_band(now: float, app: EcuApp, ctx: Context) -> bytes:
     return _u16(ctl.p.soft_landing.band_pct, 0.01)
 
 
+# the plant learning's state in DID 0x0130
+PLANT_NOT_LEARNED, PLANT_LEARNING, PLANT_LEARNED, PLANT_REFUSED = 0, 1, 2, 3
+
+
+def _did_plant(now: float, app: EcuApp, ctx: Context) -> bytes:
+    """The learned motor model: state u8, |K| (%/s per %), T, dead time (ms), Coulomb and static friction, fit."""
+    m = app.plant
+    state = (
+        PLANT_LEARNING
+        if app.plant_learning
+        else PLANT_LEARNED
+        if m is not None
+        else PLANT_REFUSED
+        if app.plant_reason
+        else PLANT_NOT_LEARNED
+    )
+    if m is None:
+        return bytes((state,)) + bytes(12)
+    return (
+        bytes((state,))
+        + _u16(abs(m.K_motor), 0.01)
+        + _u16(m.T_motor * 1e3, 0.01)
+        + _u16(m.L_motor * 1e3, 0.01)
+        + _u16(m.friction_coulomb_pct, 0.01)
+        + _u16(m.friction_static_pct, 0.01)
+        + _u16(m.fit_ident_pct, 0.01)
+    )
+
+
 def calibration_id(app: EcuApp) -> str:
     """The calibration identifier: the stops' source and a CRC-16 of the calibration values."""
     cal = app.calibration
@@ -228,6 +257,7 @@ DIDS: dict[int, tuple[Reader, int]] = {
     **{did: (_snapshot_reader(did), 4 if did == 0x0115 else 2) for did in SNAPSHOT_DIDS},
     0x0120: (_did_friction, 2),
     0x0121: (_did_landing_band, 2),
+    0x0130: (_did_plant, 13),
 }
 
 

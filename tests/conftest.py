@@ -75,6 +75,7 @@ BUS_MODULES = frozenset(
     {
         "test_contract.py",
         "test_outputs.py",
+        "test_plant_learn_multiproc.py",
         "test_pytest_plugin.py",
         "test_realtime_multiproc.py",
         "test_realtime_units.py",

@@ -6,8 +6,10 @@ scenarios' steps on HIL_Truth.  The units differ from the one the shipped calibr
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -180,3 +182,66 @@ def test_cli_learn_is_refused_where_it_cannot_run(capsys: pytest.CaptureFixture[
     assert main(["run", "fig18-l0.8", "--learn"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "only the electric ECU learns" in err[0], err
+
+
+@pytest.mark.asyncio
+async def test_a_tester_reads_the_learned_model_and_a_reset_keeps_it(slow_heavy: Unit) -> None:
+    """DID 0x0130 over UDS (udsoncan): learning while it runs, then the model; an ECUReset keeps it."""
+    from dbc.values import DemandRequest
+    from harness.nodes.tester import SimTester
+    from harness.sim import SimBench
+
+    async with SimBench(seed=2, unit=slow_heavy, start_pct=50.0, engine_rpm=0.0, throttle_pct=0.0) as bench:
+        await bench.run_for(0.1)
+        tester = SimTester(bench.open_bus(), bench.run_for)
+
+        def before(client: Any) -> Any:
+            return client.read_data_by_identifier(0x0130).service_data.values[0x0130]
+
+        assert (await tester.run(before))["state"] == 0
+        bench.vehicle.send_request(int(DemandRequest.PLANT_LEARN))
+        await bench.run_for(0.5)
+        assert (await tester.run(before))["state"] == 1
+        while bench.ecu.app.plant_learning:
+            await bench.run_for(0.1)
+
+        def after(client: Any) -> Any:
+            got = client.read_data_by_identifier(0x0130).service_data.values[0x0130]
+            client.ecu_reset(1)
+            client.conn.sleep(0.05)
+            return got, client.read_data_by_identifier(0x0130).service_data.values[0x0130]
+
+        learned, after_reset = await tester.run(after)
+        m = bench.ecu.app.plant
+        assert bench.ecu.restarts == 1 and m is not None
+    assert learned == after_reset and learned["state"] == 2
+    assert learned["K_motor_abs"] == pytest.approx(abs(m.K_motor), abs=0.01)
+    assert learned["L_motor_ms"] == pytest.approx(m.L_motor * 1e3, abs=0.01)
+    assert learned["friction_static_pct"] == pytest.approx(m.friction_static_pct, abs=0.01)
+    K, _, _, _, _ = _truth(slow_heavy)
+    assert abs(learned["K_motor_abs"] / abs(K) - 1.0) < 0.03
+
+
+def test_the_fit_beside_the_loop_gives_the_stepped_model(slow_heavy: Unit) -> None:
+    """The real-time ECU fits in a background process (harness.realtime.process.background_runner): the
+    same record gives the same model as the simulated-time ECU's fit in steps, to the last bit."""
+    from dbc.values import DemandRequest
+    from harness.realtime.process import background_runner
+    from harness.sim import SimBench, run_in_sim_time
+
+    async def main() -> Model | None:
+        async with SimBench(seed=2, unit=slow_heavy, start_pct=50.0, engine_rpm=0.0, throttle_pct=0.0) as bench:
+            bench.ecu.app.fit_runner = background_runner()
+            await bench.run_for(0.1)
+            bench.vehicle.send_request(int(DemandRequest.PLANT_LEARN))
+            await bench.run_for(0.01)
+            deadline = time.monotonic() + 60.0  # the worker is a process: simulated time runs on meanwhile
+            while bench.ecu.app.plant_learning and time.monotonic() < deadline:
+                await bench.run_for(0.01)
+            assert bench.ecu.app.plant is not None, bench.ecu.app.plant_reason
+            return bench.ecu.app.plant
+
+    threaded = run_in_sim_time(main)
+    stepped = learn_plant(slow_heavy, None, seed=2).model
+    assert threaded is not None and stepped is not None
+    assert threaded == stepped

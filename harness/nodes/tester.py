@@ -99,6 +99,18 @@ CODECS: dict[int, DidCodec] = {
     0x0115: ScaledCodec(">I", (("time_s", 1e-3),)),
     0x0120: ScaledCodec(">H", (("friction_ff_pct", 0.01),)),
     0x0121: ScaledCodec(">H", (("landing_band_pct", 0.01),)),
+    0x0130: ScaledCodec(
+        ">BHHHHHH",
+        (
+            ("state", 1),  # 0 not learned, 1 learning, 2 learned, 3 refused
+            ("K_motor_abs", 0.01),
+            ("T_motor_ms", 0.01),
+            ("L_motor_ms", 0.01),
+            ("friction_coulomb_pct", 0.01),
+            ("friction_static_pct", 0.01),
+            ("fit_pct", 0.01),
+        ),
+    ),
 }
 assert set(CODECS) == set(DIDS) and all(len(CODECS[d]) == DIDS[d][1] for d in DIDS)
 
@@ -119,6 +131,7 @@ DID_NAMES: dict[str, int] = {
     "time": 0x0115,
     "friction-ff": 0x0120,
     "landing-band": 0x0121,
+    "plant": 0x0130,
 }
 
 

@@ -17,10 +17,13 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import multiprocessing
+import os
 import signal
 import sys
 import time
 from collections.abc import Awaitable, Callable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
@@ -110,9 +113,35 @@ def build_ecu(
 
     def build(clock: Clock, bus: can.BusABC) -> Node:
         codec = default_codec()
-        return wiring.node_for(wiring.ecu_step(codec, config), clock, bus, codec, realtime=True, key=key)
+        step = wiring.ecu_step(codec, config, fit_runner=background_runner())
+        return wiring.node_for(step, clock, bus, codec, realtime=True, key=key)
 
     return build
+
+
+def _background_init() -> None:
+    """A background process of the ECU: the compiled hot path if built, the lowest CPU priority."""
+    from harness import native
+
+    native.single_threaded_blas()
+    native.activate()
+    with contextlib.suppress(OSError, AttributeError):
+        os.nice(19)
+
+
+def background_runner() -> Callable[..., Any]:
+    """The real-time ECU's background worker: the plant learning's fit runs there, beside the control
+    loop, in a process of its own (started on first use, at the lowest CPU priority): a thread of the
+    ECU's process would share its interpreter lock, and held it for up to 12 ms at a time here."""
+    pool: list[ProcessPoolExecutor] = []
+
+    def submit(job: Callable[..., Any], *args: Any) -> Any:
+        if not pool:
+            ctx = multiprocessing.get_context("spawn")  # not fork: the ECU's process has an event loop and threads
+            pool.append(ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_background_init))
+        return pool[0].submit(job, *args)
+
+    return submit
 
 
 def build_vehicle(tap: Callable[[can.Message], None] | None = None, key: bytes | None = None) -> NodeBuilder:
