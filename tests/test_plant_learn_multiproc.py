@@ -15,13 +15,13 @@ from pathlib import Path
 import can
 import pytest
 from udsoncan.client import Client
-from udsoncan.exceptions import TimeoutException
 
 from emulator.unit import draw_unit
 from harness.buses import factory as buses
 from harness.nodes.tester import bus_connection, client_config
 from harness.realtime.procs import wgbench_argv
 from tests.test_realtime_multiproc import SEED, Procs
+from tests.test_uds_multiproc import wait_for_ecu
 
 pytestmark = [pytest.mark.multiproc, pytest.mark.realtime]
 
@@ -43,22 +43,14 @@ def ecu(tmp_path: Path, bus_spec: str) -> Iterator[Procs]:
 
 
 def test_the_ecu_learns_its_motor_in_real_time(ecu: Procs, bus_spec: str) -> None:
-    """The engine runs (the emulator's 2400 rpm, 25 % throttle), so the model is judged loosely: the
-    simulated-time ECU learns K 7.5 % high on this unit with the engine running (engine off: within
-    3 %).  A host's scheduling gap can end a learning in a safe state: retried within a bound."""
+    """The engine runs (the emulator's 2400 rpm, 25 % throttle), so the model is judged loosely: the ECU
+    learned K from 9 % low to 13 % high on this unit in nine runs with the engine running (simulated: +7.5 %).  A
+    host's scheduling gap can end a learning in a safe state: retried within a bound."""
     bus = buses.open_bus(bus_spec)
     notifier = can.Notifier(bus, [], timeout=0.05)
     try:
         with Client(bus_connection(bus, notifier), config=client_config(p2_timeout=0.5)) as client:
-            deadline = time.monotonic() + 30.0
-            while True:  # the ECU process needs a moment to start
-                try:
-                    client.tester_present()
-                    break
-                except TimeoutException:
-                    assert time.monotonic() < deadline, ecu.output("ecu")
-            time.sleep(1.0)
-            client.conn.empty_rxqueue()
+            wait_for_ecu(client, ecu)
             assert client.read_data_by_identifier(0x0130).service_data.values[0x0130]["state"] == 0
             time.sleep(1.1)  # the ECU's recent window (1000 ticks) before the learning
             before = client.read_data_by_identifier(0x0103).service_data.values[0x0103]

@@ -53,22 +53,27 @@ def nrc(call: Callable[[], Any]) -> int | None:
     return None
 
 
+def wait_for_ecu(client: Client, procs: Procs, timeout_s: float = 30.0) -> None:
+    """Until the ECU process answers a TesterPresent (it needs a moment to start)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            client.tester_present()
+            break
+        except TimeoutException:
+            assert time.monotonic() < deadline, procs.output("ecu")
+    # the answers to the TesterPresents that timed out while the ECU started may still be on their
+    # way: let them arrive and drop them, or the next request would read one as its response
+    time.sleep(1.0)
+    client.conn.empty_rxqueue()
+
+
 def test_udsoncan_client_across_processes_with_a_10_hz_tester(ecu: Procs, bus_spec: str) -> None:
     bus = buses.open_bus(bus_spec)
     notifier = can.Notifier(bus, [], timeout=0.05)
     try:
         with Client(bus_connection(bus, notifier), config=client_config(p2_timeout=0.5)) as client:
-            deadline = time.monotonic() + 30.0
-            while True:  # the ECU process needs a moment to start
-                try:
-                    client.tester_present()
-                    break
-                except TimeoutException:
-                    assert time.monotonic() < deadline, ecu.output("ecu")
-            # the answers to the TesterPresents that timed out while the ECU started may still be on their
-            # way: let them arrive and drop them, or the next request would read one as its response
-            time.sleep(1.0)
-            client.conn.empty_rxqueue()
+            wait_for_ecu(client, ecu)
             ids = client.read_data_by_identifier([0xF188, 0xF1A0]).service_data.values
             assert ids[0xF188] == "WGBECU01" and ids[0xF1A0].startswith("EOL-")
             assert nrc(lambda: client.write_data_by_identifier(0x0120, 2.0)) == 0x7F
