@@ -6,6 +6,8 @@ scenarios' steps on HIL_Truth.  The units differ from the one the shipped calibr
 
 from __future__ import annotations
 
+import multiprocessing
+import threading
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -241,7 +243,14 @@ def test_the_fit_beside_the_loop_gives_the_stepped_model(slow_heavy: Unit) -> No
             assert bench.ecu.app.plant is not None, bench.ecu.app.plant_reason
             return bench.ecu.app.plant
 
+    threads = threading.active_count()
     threaded = run_in_sim_time(main)
     stepped = learn_plant(slow_heavy, None, seed=2).model
     assert threaded is not None and stepped is not None
     assert threaded == stepped
+    # and nothing of the worker outlives the job: no process, no thread (a later fork, e.g. a Dask
+    # LocalCluster's, would deadlock on a thread left behind)
+    deadline = time.monotonic() + 10.0
+    while (multiprocessing.active_children() or threading.active_count() > threads) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not multiprocessing.active_children() and threading.active_count() == threads

@@ -44,7 +44,7 @@ def ecu(tmp_path: Path, bus_spec: str) -> Iterator[Procs]:
 
 def test_the_ecu_learns_its_motor_in_real_time(ecu: Procs, bus_spec: str) -> None:
     """The engine runs (the emulator's 2400 rpm, 25 % throttle), so the model is judged loosely: the ECU
-    learned K from 9 % low to 13 % high on this unit in nine runs with the engine running (simulated: +7.5 %).  A
+    learned K from 9 % low to 18 % high on this unit in ten runs with the engine running (simulated: +7.5 %).  A
     host's scheduling gap can end a learning in a safe state: retried within a bound."""
     bus = buses.open_bus(bus_spec)
     notifier = can.Notifier(bus, [], timeout=0.05)

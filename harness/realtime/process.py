@@ -120,7 +120,12 @@ def build_ecu(
 
 
 def _background_init() -> None:
-    """A background process of the ECU: the compiled hot path if built, the lowest CPU priority."""
+    """A background process of the ECU: it dies with the ECU (Linux), runs the compiled hot path if
+    built, at the lowest CPU priority."""
+    with contextlib.suppress(OSError, AttributeError):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     from harness import native
 
     native.single_threaded_blas()
@@ -131,15 +136,17 @@ def _background_init() -> None:
 
 def background_runner() -> Callable[..., Any]:
     """The real-time ECU's background worker: the plant learning's fit runs there, beside the control
-    loop, in a process of its own (started on first use, at the lowest CPU priority): a thread of the
-    ECU's process would share its interpreter lock, and held it for up to 12 ms at a time here."""
-    pool: list[ProcessPoolExecutor] = []
+    loop, in a process of its own (at the lowest CPU priority): a thread of the ECU's process would
+    share its interpreter lock, and held it for up to 12 ms at a time here.  The process starts for
+    each job and is shut down with the job's end, so nothing of it outlives the learning (no thread
+    left behind in a process that may fork later, no process left behind if the ECU dies)."""
 
     def submit(job: Callable[..., Any], *args: Any) -> Any:
-        if not pool:
-            ctx = multiprocessing.get_context("spawn")  # not fork: the ECU's process has an event loop and threads
-            pool.append(ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_background_init))
-        return pool[0].submit(job, *args)
+        ctx = multiprocessing.get_context("spawn")  # not fork: the ECU's process has an event loop and threads
+        pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_background_init)
+        future = pool.submit(job, *args)
+        future.add_done_callback(lambda _: pool.shutdown(wait=False))
+        return future
 
     return submit
 
