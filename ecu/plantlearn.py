@@ -84,6 +84,10 @@ class PlantLearnParams:
             raise ConfigError("plant learning: the breakaway test needs a ramp, a movement and a limit > 0")
         if not self.pulses or any(d <= 0.0 or abs(v) > 45.0 for d, v in self.pulses):
             raise ConfigError("plant learning: pulses need durations > 0 and |deviation| <= 45 % PWM")
+        if not (self.K_min < self.K_max < 0.0 and 0.0 < self.T_min_s < self.T_max_s and self.L_max_s > 0.0):
+            raise ConfigError("plant learning: need K_min < K_max < 0, 0 < T_min_s < T_max_s and L_max_s > 0")
+        if not 0.0 <= self.min_fit_pct <= 100.0 or self.Ts <= 0.0:
+            raise ConfigError("plant learning: need 0 <= min_fit_pct <= 100 and Ts > 0")
 
 
 class Phase(enum.IntEnum):

@@ -254,3 +254,15 @@ def test_the_fit_beside_the_loop_gives_the_stepped_model(slow_heavy: Unit) -> No
     while (multiprocessing.active_children() or threading.active_count() > threads) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not multiprocessing.active_children() and threading.active_count() == threads
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [{"K_min": -1.0}, {"T_min_s": 0.5}, {"L_max_s": 0.0}, {"min_fit_pct": 120.0}, {"ramp_pct_s": 0.0},
+     {"pulses": ((0.1, 50.0),)}, {"hold_pct": 95.0}],
+)  # fmt: skip
+def test_learning_parameters_out_of_range_are_one_clear_error(bad: dict[str, Any]) -> None:
+    from dbc.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="plant learning: "):
+        PlantLearnParams(**bad)
