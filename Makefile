@@ -32,7 +32,7 @@ TEST_WORKERS ?= $(shell n=$$(nproc 2>/dev/null) && echo $$((n + 1)) || echo auto
 test: setup
 	PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup -m "not soak"
 
-## test-soak: the long simulated soaks (15 minutes of nominal running at four operating points: no false DTC)
+## test-soak: the long runs: the simulated soaks (15 minutes of nominal running at four operating points: no false DTC), the plant learning across processes
 test-soak: setup
 	PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -n auto -m soak
 

@@ -257,8 +257,11 @@ class EcuApp:
         self._filter(t, self.voltage_v)
         if self.autofind is not None and (reaction >= Reaction.DRIVE_OPEN or not fresh):
             self._end_autofind(t, "safe state (a fault, or feedback lost) during the find")
-        if self.plant_learn is not None and (reaction >= Reaction.DRIVE_OPEN or not fresh):
-            self._end_plant_learn(t, "safe state (a fault, or feedback lost) during the plant learning")
+        if reaction >= Reaction.DRIVE_OPEN or not fresh:
+            if self.plant_learn is not None:
+                self._end_plant_learn(t, "safe state (a fault, or feedback lost) during the plant learning")
+            elif self._plant_pending:  # asked for in a safe state: refused, not left waiting
+                self._plant_pending, self.plant_reason = False, "refused: the ECU is in a safe state"
         if reaction is Reaction.DEENERGISE:
             return self._output(Mode.SAFE_STATE, False, 50.0)
         if reaction is Reaction.DRIVE_OPEN or not fresh:
@@ -335,8 +338,7 @@ class EcuApp:
         pl = self.plant_learn
         if pl is None:
             pl = self.plant_learn = PlantLearn(t, self.cfg.plant_learn, self.fit_runner)
-            self._plant_pending = False
-            self.plant_reason = ""
+            self._plant_pending, self.plant_reason = False, ""
             self.controller.reset(measured)
         out = pl.command(self.controller, t, raw, measured)
         if pl.finished:
@@ -369,11 +371,10 @@ class EcuApp:
 
     def request_plant_learn(self) -> bool:
         """Ask for the motor to be learned (as Demand_Request PLANT_LEARN does); False if it cannot be."""
-        if self.cfg.actuator != "electric":
-            return False
-        if self.plant_learn is None and self.autofind is None:
+        electric = self.cfg.actuator == "electric"
+        if electric and self.plant_learn is None and self.autofind is None:
             self._plant_pending = True
-        return True
+        return electric
 
     @property
     def plant_learning(self) -> bool:  # the motor is being learned (or is about to be)

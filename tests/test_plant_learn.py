@@ -18,7 +18,7 @@ import pytest
 
 from ecu.adapt import adapt
 from ecu.app import EcuApp, EcuConfig, Mode
-from ecu.ident import Model, finish_fit, fit_steps, run_steps, simulate_friction
+from ecu.ident import Model, finish_fit, fit_results, fit_steps, run_steps, simulate_friction
 from ecu.plantlearn import PULSES, PlantLearnParams
 from emulator.unit import Unit
 from harness.experiments.learn import learn_plant, with_plant
@@ -224,32 +224,54 @@ async def test_a_tester_reads_the_learned_model_and_a_reset_keeps_it(slow_heavy:
     assert abs(learned["K_motor_abs"] / abs(K) - 1.0) < 0.03
 
 
-def test_the_fit_beside_the_loop_gives_the_stepped_model(slow_heavy: Unit) -> None:
-    """The real-time ECU fits in a background process (harness.realtime.process.background_runner): the
-    same record gives the same model as the simulated-time ECU's fit in steps, to the last bit."""
+def test_a_background_fit_is_taken_up_when_it_is_done(slow_heavy: Unit) -> None:
+    """With a fit runner (the real-time ECU's), the learning hands the whole fit over and takes the
+    result when it is done: the same model as the fit in steps.  Here the runner computes at once and
+    the result is read on the next sample."""
+    from concurrent.futures import Future
+
     from dbc.values import DemandRequest
-    from harness.realtime.process import background_runner
     from harness.sim import SimBench, run_in_sim_time
+
+    jobs: list[str] = []
+
+    def inline(job: Any, *args: Any) -> Future[Any]:
+        jobs.append(job.__name__)
+        done: Future[Any] = Future()
+        done.set_result(job(*args))
+        return done
 
     async def main() -> Model | None:
         async with SimBench(seed=2, unit=slow_heavy, start_pct=50.0, engine_rpm=0.0, throttle_pct=0.0) as bench:
-            bench.ecu.app.fit_runner = background_runner()
+            bench.ecu.app.fit_runner = inline
             await bench.run_for(0.1)
             bench.vehicle.send_request(int(DemandRequest.PLANT_LEARN))
             await bench.run_for(0.01)
-            deadline = time.monotonic() + 60.0  # the worker is a process: simulated time runs on meanwhile
-            while bench.ecu.app.plant_learning and time.monotonic() < deadline:
-                await bench.run_for(0.01)
-            assert bench.ecu.app.plant is not None, bench.ecu.app.plant_reason
+            while bench.ecu.app.plant_learning:
+                await bench.run_for(0.05)
             return bench.ecu.app.plant
 
+    handed = run_in_sim_time(main)
+    assert jobs == ["fit_results"]
+    assert handed is not None and handed == learn_plant(slow_heavy, None, seed=2).model
+
+
+def test_the_background_worker_fits_like_the_ecu_and_leaves_nothing_behind() -> None:
+    """The real-time ECU's worker (harness.realtime.process.background_runner: a spawned process) gives
+    the fit's result to the last bit; no process or thread of it outlives the job (a thread left
+    behind would deadlock a later fork, e.g. a Dask LocalCluster's)."""
+    from harness.realtime.process import background_runner
+
+    rng = np.random.default_rng(5)
+    duty = np.concatenate([np.full(round(d / 0.001), 47.0 + dev) for d, dev in PULSES])
+    pos = simulate_friction(-18.0, 0.03, 2.0, 22, duty, 50.0, -3.0, 0.001, 3.5) + rng.normal(0.0, 0.04, duty.size)
     threads = threading.active_count()
-    threaded = run_in_sim_time(main)
-    stepped = learn_plant(slow_heavy, None, seed=2).model
-    assert threaded is not None and stepped is not None
-    assert threaded == stepped
-    # and nothing of the worker outlives the job: no process, no thread (a later fork, e.g. a Dask
-    # LocalCluster's, would deadlock on a thread left behind)
+    future = background_runner()(fit_results, duty, pos, 0.001, 3.5)
+    remote = future.result(timeout=120.0)
+    local = fit_results(duty, pos, 0.001, 3.5)
+    assert remote.keys() == local.keys()
+    for d in local:
+        assert remote[d][0] == local[d][0] and np.array_equal(remote[d][1], local[d][1])
     deadline = time.monotonic() + 10.0
     while (multiprocessing.active_children() or threading.active_count() > threads) and time.monotonic() < deadline:
         time.sleep(0.05)
@@ -266,3 +288,19 @@ def test_learning_parameters_out_of_range_are_one_clear_error(bad: dict[str, Any
 
     with pytest.raises(ConfigError, match="plant learning: "):
         PlantLearnParams(**bad)
+
+
+def test_a_learning_asked_for_in_a_safe_state_is_refused_not_left_waiting() -> None:
+    app = EcuApp(params.ecu_default("electric"))
+    t = 0.0
+    for _ in range(50):
+        app.on_feedback(t, 2.5)
+        app.step(t)
+        t += 0.001
+    for _ in range(40):  # the feedback stops: safe state
+        app.step(t)
+        t += 0.001
+    assert app.mode is Mode.SAFE_STATE
+    assert app.request_plant_learn()
+    app.step(t)
+    assert not app.plant_learning and app.plant_reason.startswith("refused: the ECU is in a safe state")

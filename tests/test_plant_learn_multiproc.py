@@ -2,7 +2,8 @@
 
 Emulator and ECU as subprocesses on udp_multicast, the request sent by ``wgbench plant-learn`` (a
 WG_Demand burst), the result read by udsoncan's Client (DID 0x0130).  Runs only inside a
-loopback-only network namespace (see tests/test_realtime_multiproc.py); timing bounds are gross.
+loopback-only network namespace (see tests/test_realtime_multiproc.py), with make test-soak;
+timing bounds are gross.
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ from harness.realtime.procs import wgbench_argv
 from tests.test_realtime_multiproc import SEED, Procs
 from tests.test_uds_multiproc import wait_for_ecu
 
-pytestmark = [pytest.mark.multiproc, pytest.mark.realtime]
+# with the soaks (make test-soak, CI): its processes' start and the learning take 9-27 s on the bus worker,
+# the critical path of make test
+pytestmark = [pytest.mark.multiproc, pytest.mark.realtime, pytest.mark.soak]
 
 LEARNED = 2  # DID 0x0130 state
 
