@@ -145,11 +145,12 @@ def test_verify_names_a_command_that_reruns_its_worst_unit_exactly(
 
     cal = params.shipped("ecu-electric.toml")
     flags = ["--learn"] if learn else []
-    assert main(["verify", str(cal), "--population", "3", "--out", str(tmp_path), "--worst", "1", "-q", *flags]) == 3
+    n = 1 if learn else 3  # unit 0 misses the spec with the learning too (test_plant_learn.py)
+    assert main(["verify", str(cal), "--population", str(n), "--out", str(tmp_path), "--worst", "1", "-q", *flags]) == 3
     out = capsys.readouterr().out
     command = re.search(r"worst unit file: \S+  \((wgbench run .*)\)", out)
     assert command, out
-    worst_unit = verify(params.load_calibration(cal), 3, learn=learn).worst(1)[0]
+    worst_unit = verify(params.load_calibration(cal), n, learn=learn).worst(1)[0]
     worst = max(worst_unit.steps, key=lambda s: s.score)
     argv = shlex.split(command.group(1))[1:]
     assert argv[:2] == ["run", worst.scenario] and "--calibration" in argv

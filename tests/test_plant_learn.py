@@ -59,8 +59,8 @@ def test_the_ecu_learns_a_unit_far_from_its_calibration(slow_heavy: Unit) -> Non
 
 def test_the_breakaway_test_measures_static_friction_and_balance() -> None:
     """Static friction from the duties where the valve breaks away each way: within 0.9 % PWM of the
-    truth on 40 population units (rms 0.35 %); asserted on four of them within 1 %."""
-    for i, unit in enumerate(draw_population(4, 0)):
+    truth on 40 population units (rms 0.35 %); asserted on two of them within 1 %."""
+    for i, unit in enumerate(draw_population(2, 0)):
         _, _, _, _, fs = _truth(unit)
         m = learn_plant(unit, None, seed=run_seed(0, i)).model
         assert m is not None

@@ -41,6 +41,7 @@ import contextlib
 import hashlib
 import itertools
 import json
+import logging
 import math
 import signal
 import sys
@@ -304,25 +305,36 @@ def dask_client(workers: int, scheduler: str | None = None) -> Iterator[Any]:
     except ImportError:
         raise ConfigError("sweeps on Dask need dask[distributed]: pip install 'wastegate-bench[sweep]'") from None
     cluster = None
-    if scheduler is None:
-        with dask.config.set(local_cluster_config()):
-            if local_start_method() == "fork":
-                warm()  # loaded once here, and the workers are forked with it: no import in each of them
-            cluster = LocalCluster(
-                n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
-            )
+    # Dask's own threads here (the local scheduler's) log while the workers are forked: a log line
+    # being written at the instant of a fork leaves its stream's lock held in the worker, which then
+    # hangs on its first log line (seen: a worker stuck in StreamHandler.flush, the sweep waiting on
+    # it).  Below WARNING nothing of Dask logs, here or in the forked workers.
+    dask_log = logging.getLogger("distributed")
+    level = dask_log.level
+    if scheduler is None and local_start_method() == "fork":
+        dask_log.setLevel(max(level, logging.WARNING))
     try:
-        client = Client(cluster if cluster is not None else scheduler)
-    except BaseException:
-        if cluster is not None:
-            cluster.close()
-        raise
-    try:
-        yield client
+        if scheduler is None:
+            with dask.config.set(local_cluster_config()):
+                if local_start_method() == "fork":
+                    warm()  # loaded once here, and the workers are forked with it: no import in each of them
+                cluster = LocalCluster(
+                    n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+                )
+        try:
+            client = Client(cluster if cluster is not None else scheduler)
+        except BaseException:
+            if cluster is not None:
+                cluster.close()
+            raise
+        try:
+            yield client
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        dask_log.setLevel(level)
 
 
 def chunk_sizes(n: int, workers: int) -> list[int]:
