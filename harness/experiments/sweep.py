@@ -305,10 +305,8 @@ def dask_client(workers: int, scheduler: str | None = None) -> Iterator[Any]:
     except ImportError:
         raise ConfigError("sweeps on Dask need dask[distributed]: pip install 'wastegate-bench[sweep]'") from None
     cluster = None
-    # Dask's own threads here (the local scheduler's) log while the workers are forked: a log line
-    # being written at the instant of a fork leaves its stream's lock held in the worker, which then
-    # hangs on its first log line (seen: a worker stuck in StreamHandler.flush, the sweep waiting on
-    # it).  Below WARNING nothing of Dask logs, here or in the forked workers.
+    # a log line of Dask's scheduler thread written as a worker forks leaves the stream's lock held in
+    # the worker, which hangs on its own first line (seen: StreamHandler.flush); below WARNING none
     dask_log = logging.getLogger("distributed")
     level = dask_log.level
     if scheduler is None and local_start_method() == "fork":
