@@ -118,22 +118,23 @@ def test_an_implausible_model_is_refused_and_the_calibration_stays(slow_heavy: U
     assert "implausible model: K_motor" in result.reason
 
 
+def _samples(app: EcuApp, t: float, n: int, feedback: bool = True) -> float:
+    """``n`` 1 ms samples of the ECU from ``t`` (mid-travel feedback, or none); the time after them."""
+    for _ in range(n):
+        if feedback:
+            app.on_feedback(t, 2.5)
+        app.step(t)
+        t += 0.001
+    return t
+
+
 def test_a_lost_feedback_ends_the_learning_without_a_model() -> None:
     app = EcuApp(params.ecu_default("electric"))
-    t = 0.0
-    for _ in range(50):
-        app.on_feedback(t, 2.5)
-        app.step(t)
-        t += 0.001
+    t = _samples(app, 0.0, 50)
     assert app.request_plant_learn()
-    for _ in range(100):
-        app.on_feedback(t, 2.5)
-        app.step(t)
-        t += 0.001
+    t = _samples(app, t, 100)
     assert app.plant_learning and app.mode is Mode.AUTOFIND
-    for _ in range(40):  # no feedback: the 20 ms timeout
-        app.step(t)
-        t += 0.001
+    t = _samples(app, t, 40, feedback=False)  # no feedback: the 20 ms timeout
     assert not app.plant_learning and app.plant is None
     assert "feedback lost" in app.plant_reason and app.mode is Mode.SAFE_STATE
 
@@ -292,14 +293,7 @@ def test_learning_parameters_out_of_range_are_one_clear_error(bad: dict[str, Any
 
 def test_a_learning_asked_for_in_a_safe_state_is_refused_not_left_waiting() -> None:
     app = EcuApp(params.ecu_default("electric"))
-    t = 0.0
-    for _ in range(50):
-        app.on_feedback(t, 2.5)
-        app.step(t)
-        t += 0.001
-    for _ in range(40):  # the feedback stops: safe state
-        app.step(t)
-        t += 0.001
+    t = _samples(app, _samples(app, 0.0, 50), 40, feedback=False)  # the feedback stops: safe state
     assert app.mode is Mode.SAFE_STATE
     assert app.request_plant_learn()
     app.step(t)
