@@ -17,7 +17,7 @@ Modes (ECU_Status.Status_Mode):
   found pair of stops becomes the calibration (source "autofind"); a failed
   find keeps the previous one and sets ``learn_failed``.  On Demand_Request
   PLANT_LEARN the electric ECU learns its motor instead (:mod:`ecu.plantlearn`:
-  a hold, square pulses, the fit of eq. 1) and redesigns its controller for
+  a breakaway test, square pulses, the fit of eq. 1) and redesigns its controller for
   the model it found (:mod:`ecu.adapt`); that model is what it keeps across
   starts (``EcuConfig.plant``, its non-volatile memory).
 
@@ -118,7 +118,7 @@ class EcuApp:
         self.plant_learn: PlantLearn | None = None
         self._plant_pending = False
         self.plant_reason = ""  # why the last plant learning failed ("" if it did not)
-        self.fit_runner: FitRunner | None = None  # the real-time node's background thread for the fit
+        self.fit_runner: FitRunner | None = None  # the real-time node's background worker for the fit
         self.controller = make_controller(name, cfg.controller_params)
         safe = cfg.safe_open_duty_pct if cfg.safe_open_duty_pct is not None else SAFE_OPEN_DUTY_PCT.get(cfg.actuator)
         if safe is None:
