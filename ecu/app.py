@@ -255,9 +255,9 @@ class EcuApp:
         if self.voltage_v is None:
             return self._output(Mode.INIT, False, 50.0)
         self._filter(t, self.voltage_v)
-        if self.autofind is not None and (reaction >= Reaction.DRIVE_OPEN or not fresh):
-            self._end_autofind(t, "safe state (a fault, or feedback lost) during the find")
         if reaction >= Reaction.DRIVE_OPEN or not fresh:
+            if self.autofind is not None:
+                self._end_autofind(t, "safe state (a fault, or feedback lost) during the find")
             if self.plant_learn is not None:
                 self._end_plant_learn(t, "safe state (a fault, or feedback lost) during the plant learning")
             elif self._plant_pending:  # asked for in a safe state: refused, not left waiting

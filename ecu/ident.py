@@ -265,5 +265,4 @@ def fit_model(
     duty: Array, pos: Array, source: str = "", valid: tuple[Array, Array] | None = None, ts: float = 0.001
 ) -> Model:
     """Fit eq. (1) with friction to one record (duty %, position % per ``ts``); validate on ``valid`` (eq. 2)."""
-    results = run_steps(fit_steps(duty, pos, ts))
-    return finish_fit(results, duty, pos, ts, source, valid)
+    return finish_fit(fit_results(duty, pos, ts), duty, pos, ts, source, valid)

@@ -51,7 +51,7 @@ import numpy as np
 from dbc.errors import ConfigError
 from ecu.ident import FitResults, Model, finish_fit, fit_results, fit_steps
 
-# (duration s, duty deviation %): pulses of both signs around the holding duty, as in fig. 1
+# (duration s, duty deviation %): pulses of both signs around a duty that holds the valve, as in fig. 1
 PULSES: tuple[tuple[float, float], ...] = (
     (0.20, 0.0), (0.06, 18.0), (0.20, 0.0), (0.06, -18.0), (0.15, 0.0), (0.04, 24.0), (0.20, 0.0),
     (0.04, -24.0), (0.20, 0.0), (0.08, 12.0), (0.15, 0.0), (0.08, -12.0), (0.20, 0.0),
@@ -103,7 +103,6 @@ class Phase(enum.IntEnum):
 
 
 CLOSED_LOOP = frozenset({Phase.HOLD, Phase.REHOLD_1, Phase.REHOLD_2, Phase.FIT})
-HOLD_AVG_S = 0.2  # the holding duty: the mean over the last 0.2 s of the first hold
 
 
 # runs fn(*args) in the background; what it gives back has done() and result() (concurrent.futures)
@@ -114,7 +113,7 @@ class PlantLearn:
     """One run of the plant learning; :meth:`command` (or :meth:`step`) once per sample.
 
     The fit runs in steps of one dead time per sample (deterministic: simulated time), or, given a
-    ``runner`` (the real-time ECU's background thread), all at once beside the control loop, taken
+    ``runner`` (the real-time ECU's background worker), all at once beside the control loop, taken
     up on the first sample after it is done.
     """
 
@@ -125,22 +124,14 @@ class PlantLearn:
         self._t_phase = t0
         self.reason = ""
         self.model: Model | None = None
-        self.hold_duty_pct = 50.0
-        self.break_open_pct: float | None = None  # duty at which the valve broke away opening / closing
-        self.break_close_pct: float | None = None
+        self.break_open_pct = 50.0  # duty at which the valve broke away opening / closing (once measured)
+        self.break_close_pct = 50.0
         self.static_pct = 0.0  # static friction from the breakaway test, % PWM
         self.balance_pct = 50.0  # the duty that balances spring and exhaust force (midway between the two)
-        self._hold_sum = 0.0
-        self._hold_n = 0
         self._ramp_start_pos = 0.0
         self._ramp_from = 50.0
-        # the pulse schedule in samples: (first sample index, duty deviation)
-        self._schedule: list[tuple[int, float]] = []
-        k = 0
-        for duration, dev in p.pulses:
-            self._schedule.append((k, dev))
-            k += max(1, round(duration / p.Ts))
-        self._n_pulse_samples = k
+        # the pulses' duty deviation, sample by sample
+        self._deviation = [dev for duration, dev in p.pulses for _ in range(max(1, round(duration / p.Ts)))]
         self._k = 0  # sample index within the pulses
         self._duty: list[float] = []
         self._pos: list[float] = []
@@ -190,12 +181,8 @@ class PlantLearn:
         elapsed = t - self._t_phase
         phase = self.phase
         if phase is Phase.HOLD:
-            if elapsed >= p.hold_s - HOLD_AVG_S:
-                self._hold_sum += duty_pct
-                self._hold_n += 1
             if elapsed < p.hold_s:
                 return duty_pct
-            self.hold_duty_pct = self._hold_sum / max(1, self._hold_n)
             self._start_ramp(Phase.BREAK_OPEN, t, position_pct, duty_pct)
             phase = self.phase
         elif phase in (Phase.REHOLD_1, Phase.REHOLD_2):
@@ -209,14 +196,10 @@ class PlantLearn:
         if phase in (Phase.BREAK_OPEN, Phase.BREAK_CLOSE):
             return self._ramp(t, position_pct, duty_pct)
         if phase is Phase.PULSES:
-            if self._k >= self._n_pulse_samples:
+            if self._k >= len(self._deviation):
                 self._start_fit(t)
                 return duty_pct
-            dev = 0.0
-            for k0, d in self._schedule:
-                if k0 <= self._k:
-                    dev = d
-            duty = min(100.0, max(0.0, round(2.0 * (self.balance_pct + dev)) / 2.0))
+            duty = min(100.0, max(0.0, round(2.0 * (self.balance_pct + self._deviation[self._k])) / 2.0))
             self._duty.append(duty)
             self._pos.append(position_pct)
             self._k += 1
@@ -249,9 +232,8 @@ class PlantLearn:
         else:
             self.break_close_pct = duty
             self._enter(Phase.REHOLD_2, t)
-            up, down = self.break_open_pct or duty, duty
-            self.static_pct = max(0.0, 0.5 * (up - down))
-            self.balance_pct = 0.5 * (up + down)
+            self.static_pct = max(0.0, 0.5 * (self.break_open_pct - duty))
+            self.balance_pct = 0.5 * (self.break_open_pct + duty)
         return duty_pct
 
     def _start_fit(self, t: float) -> None:
