@@ -46,7 +46,8 @@ def ecu(tmp_path: Path, bus_spec: str) -> Iterator[Procs]:
 
 
 def test_the_ecu_learns_its_motor_in_real_time(ecu: Procs, bus_spec: str) -> None:
-    """The engine runs (the emulator's 2400 rpm, 25 % throttle), so the model is judged loosely: the ECU
+    """The engine is stopped first (HIL_EngineCmd), as at the end of the line; with it running (the
+    emulator's 2400 rpm, 25 % throttle) the ECU
     learned K from 9 % low to 18 % high on this unit in ten runs with the engine running (simulated: +7.5 %).  A
     host's scheduling gap can end a learning in a safe state: retried within a bound."""
     bus = buses.open_bus(bus_spec)
@@ -61,6 +62,11 @@ def test_the_ecu_learns_its_motor_in_real_time(ecu: Procs, bus_spec: str) -> Non
             while time.monotonic() < deadline:
                 attempts += 1
                 client.clear_dtc(0xFFFFFF)
+                # as at the end of the line: the engine stopped (its exhaust force and pulsation bias the fit)
+                stop = ("send", "HIL_EngineCmd", "EngineCmd_Speed=0", "EngineCmd_Throttle=0", "--repeat", "3")
+                stopped = subprocess.run(wgbench_argv(*stop, "--bus", bus_spec), capture_output=True, text=True)
+                assert stopped.returncode == 0, stopped.stdout + stopped.stderr
+                time.sleep(0.5)
                 sent = subprocess.run(wgbench_argv("plant-learn", "--bus", bus_spec), capture_output=True, text=True)
                 assert sent.returncode == 0, sent.stdout + sent.stderr
                 t0 = time.monotonic()
