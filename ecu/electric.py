@@ -47,6 +47,13 @@ Coulomb friction that would otherwise carry the valve past the demand.  With
 ``integral_speed_max_pct_s`` set, the integral works only while the measured
 speed is below it: a valve still approaching the demand does not wind it up
 (on small steps that winding was overshoot).
+
+Static friction can still hold a valve at rest short of the demand; with
+``dither_pct`` set (the plant learning sets it from the static friction it
+measured, :mod:`ecu.adapt`), a dither frees it (:mod:`ecu.stiction`).  And
+``load_ff_pct``, the duty that balanced the valve there (the return spring),
+is fed forward: it is the part of the holding duty that a valve at rest
+inside its friction band cannot teach the integral.
 """
 
 from __future__ import annotations
@@ -61,6 +68,7 @@ from ecu import lqr
 from ecu.model import continuous_model, zoh
 from ecu.observer import OBSERVERS, Observer
 from ecu.softlanding import ClosedDemand, SeatPhase, SoftLandingParams, TighteningParams, landing_stop
+from ecu.stiction import StictionDither
 
 # longest measurement lag the controller predicts over, samples (the pulsation
 # filter's lowest cut-off, 20 Hz, is ~11 ms)
@@ -100,6 +108,15 @@ class ElectricControllerParams:
     load_in_model: bool = True  # the observer's model input includes the load the integral holds
     friction_ff_pct: float = 1.5  # Coulomb friction feed-forward, % PWM toward the demand (breakaway test)
     friction_ff_band_pct: float = 0.3  # the feed-forward ramps in over this error, so noise cannot chatter it
+    load_ff_pct: float = 0.0  # the duty deviation that balances the return spring (plant learning), % PWM
+    # at rest short of the demand for dither_rest_s: a square dither of dither_pct (% PWM, 0: none)
+    # (ecu.stiction: on beyond dither_on_pct and below dither_max_pct, off within dither_off_pct)
+    dither_pct: float = 0.0
+    dither_period_s: float = 0.008
+    dither_rest_s: float = 0.03
+    dither_on_pct: float = 0.15
+    dither_off_pct: float = 0.05
+    dither_max_pct: float = 2.0  # a larger error is the loop's to remove, not friction's
     delay_steps: int = 19  # the paper's 19 ms dead time, known to the observer
     duty_min: float = 0.0
     duty_max: float = 100.0
@@ -149,6 +166,14 @@ class ElectricController:
         self._rest_samples = 0
         self._xi_stuck = 0.0
         self._stall_samples = max(1, round(p.stall_time_s / p.Ts))
+        self.dither = StictionDither(
+            p.dither_pct,
+            round(p.dither_period_s / p.Ts),
+            round(p.dither_rest_s / p.Ts),
+            p.dither_on_pct,
+            p.dither_off_pct,
+            p.dither_max_pct,
+        )
         self.closed = ClosedDemand(p.tightening) if p.tightening is not None else None
         self.phase = SeatPhase.OFF
         self.landing = 0  # stop soft-landing acts at: +1 closed, -1 open, 0 none
@@ -173,6 +198,7 @@ class ElectricController:
         self.v_meas = 0.0
         self._rest_samples = 0
         self._xi_stuck = 0.0
+        self.dither.reset()
         self.xi = 0.0
         self.u = 0.0
         self.x1, self.x2 = 0.0, position_pct
@@ -221,7 +247,7 @@ class ElectricController:
         hist = self._u_hist
         f11, f12, g1 = self._f11, self._f12, self._g1
         f21, f22, g2 = self._f21, self._f22, self._g2
-        w = self.li * self.xi if self.p.load_in_model else 0.0
+        w = (self.li * self.xi if self.p.load_in_model else 0.0) - self.p.load_ff_pct
         m = self.p.delay_steps + self._d
         for j in range(self._d):
             u = hist[-(m - j)] + w  # the command acting on the motor d - j samples ago, plus the load
@@ -292,7 +318,10 @@ class ElectricController:
         if tp is not None and phase is SeatPhase.APPROACH:
             # drive onto the seat at full speed; the integrator must not see this error
             return self._output(obs, -tp.approach_drive_pct, u_lo, u_hi, e_lag, integrate=False)
-        u = self.l2 * e - self.l1 * (x1 - v_ref) - self.li * self.xi + u_ff
+        u = self.l2 * e - self.l1 * (x1 - v_ref) - self.li * self.xi + u_ff + p.load_ff_pct
+        dither = 0.0
+        if p.dither_pct and tp is None and not landing:
+            dither = self.dither.step(self._rest_samples, e_lag, demand_pct)
         if p.friction_ff_pct:
             # the friction to overcome acts against the motion the error asks
             # for; ramped, not sign(e), so sensor noise at rest cannot toggle it
@@ -318,6 +347,7 @@ class ElectricController:
         if landing and p.soft_landing is not None:
             lim = p.soft_landing.duty_limit_pct
             u_lo, u_hi = max(u_lo, -lim), min(u_hi, lim)
+        u += dither
         return self._output(obs, u, u_lo, u_hi, e_lag, integrate=True)
 
     def _output(
@@ -371,7 +401,7 @@ class ElectricController:
             obs.predict(0.0)  # on the seat: no net force, the valve stays
             return
         # the observer lives d samples back: the command acting then was sent delay + d samples ago
-        w = self.li * self.xi if self.p.load_in_model else 0.0
+        w = (self.li * self.xi if self.p.load_in_model else 0.0) - self.p.load_ff_pct
         obs.predict(hist[-1 - self.p.delay_steps - self._d] + w)
 
     def hold_open_loop(self, duty_pct: float, measured_pct: float) -> None:

@@ -106,10 +106,11 @@ def simulate_friction(
     u0: float = 0.0,
     ts: float = 0.001,
     fs: float = 0.0,
+    start: int = 0,
 ) -> Array:
     """Eq. (1) with Coulomb friction ``fc`` and static friction ``max(fs, fc)`` (% PWM), every ``ts`` from
-    rest at x0 (see :mod:`ecu.plantsim`)."""
-    return np.asarray(_simulate_friction(K, T, fc, delay_steps, duty.tolist(), x0, u0, ts, fs), dtype=float)
+    rest at x0 at sample ``start`` (see :mod:`ecu.plantsim`)."""
+    return np.asarray(_simulate_friction(K, T, fc, delay_steps, duty.tolist(), x0, u0, ts, fs, start), dtype=float)
 
 
 def eq1_steps(
@@ -151,11 +152,15 @@ def check_record(duty: Array, pos: Array) -> None:
 FitResults = dict[int, tuple[float, Array, Array]]  # dead time (samples) -> (cost, parameters, Jacobian)
 
 
-def fit_steps(duty: Array, pos: Array, ts: float = 0.001, static_pct: float = 0.0) -> Generator[None, None, FitResults]:
+def fit_steps(
+    duty: Array, pos: Array, ts: float = 0.001, static_pct: float = 0.0, start: int = 0
+) -> Generator[None, None, FitResults]:
     """The fit of :func:`fit_model` in steps: each ``next`` does one dead time's least squares.
 
     ``static_pct`` is the static friction where it was measured (a breakaway test: the ECU's plant
     learning), the drive that moves the shaft from rest; 0: as large as the Coulomb friction.
+    ``start``: the model starts at rest at the record's sample ``start`` (where the valve is known
+    to be at rest), driven by the commands recorded before it too; the fit compares from there.
 
     A controller spreads them over its samples (:mod:`ecu.plantlearn`); the
     generator's return value (``StopIteration.value``) is the tuple
@@ -164,13 +169,16 @@ def fit_steps(duty: Array, pos: Array, ts: float = 0.001, static_pct: float = 0.
     import scipy.optimize
 
     check_record(duty, pos)
+    if not 0 <= start < pos.size // 2:
+        raise ValueError(f"the fit's start {start} must be within the first half of the record")
     # the linear fit: a start and the dead time's neighbourhood
-    K0, T0, d0, u00 = yield from eq1_steps(duty, pos, range(0, 31), ts)
+    K0, T0, d0, u00 = yield from eq1_steps(duty[start:], pos[start:], range(0, 31), ts)
     results: FitResults = {}
+    x0, meas = pos[start], pos[start:]
 
     def fit_delay(d: int) -> None:
         res = scipy.optimize.least_squares(
-            lambda p: simulate_friction(p[0], p[1], p[2], d, duty, pos[0], p[3], ts, static_pct) - pos,
+            lambda p: simulate_friction(p[0], p[1], p[2], d, duty, x0, p[3], ts, static_pct, start)[start:] - meas,
             x0=[K0, T0, 1.0, u00],
             bounds=([-1000.0, 1e-3, 0.0, -20.0], [-0.1, 1.0, 20.0, 20.0]),
             x_scale=[10.0, 0.01, 1.0, 1.0],
@@ -201,12 +209,14 @@ def finish_fit(
     source: str = "",
     valid: tuple[Array, Array] | None = None,
     static_pct: float = 0.0,
+    start: int = 0,
 ) -> Model:
-    """The model from the dead-time grid's least squares (:func:`fit_steps`), validated on ``valid``."""
+    """The model from the dead-time grid's least squares (:func:`fit_steps`, from ``start``), validated on
+    ``valid``."""
     d_best = min(results, key=lambda d: results[d][0])
     cost, x, jac = results[d_best]
     K, T, fc, u0 = (float(v) for v in x)
-    dof = max(1, pos.size - 4)
+    dof = max(1, pos.size - start - 4)
     s2 = 2.0 * cost / dof
     try:
         cov = s2 * np.linalg.inv(jac.T @ jac)
@@ -221,7 +231,8 @@ def finish_fit(
         if curv > 0.0:
             L_steps = d_best - 0.5 * (c_p - c_m) / curv
             L_std = max(0.1, math.sqrt(s2 / curv))  # cost rises by s^2/2 one sigma away
-    fit_id = model_fit(pos, simulate_friction(K, T, fc, d_best, duty, pos[0], u0, ts, static_pct))
+    sim = simulate_friction(K, T, fc, d_best, duty, pos[start], u0, ts, static_pct, start)
+    fit_id = model_fit(pos[start:], sim[start:])
     fit_va = 0.0
     if valid is not None:
         vd, vp = valid
@@ -239,7 +250,7 @@ def finish_fit(
         friction_coulomb_std=float(std[2]),
         fit_ident_pct=fit_id,
         fit_valid_pct=fit_va,
-        samples=int(pos.size),
+        samples=int(pos.size - start),
         Ts=ts,
         source=source,
         method=FIT_METHOD,
@@ -255,9 +266,9 @@ def run_steps(steps: Generator[None, None, Any]) -> Any:
             return done.value
 
 
-def fit_results(duty: Array, pos: Array, ts: float = 0.001, static_pct: float = 0.0) -> FitResults:
+def fit_results(duty: Array, pos: Array, ts: float = 0.001, static_pct: float = 0.0, start: int = 0) -> FitResults:
     """:func:`fit_steps` run to its end, in one call (what a background worker runs)."""
-    results: FitResults = run_steps(fit_steps(duty, pos, ts, static_pct))
+    results: FitResults = run_steps(fit_steps(duty, pos, ts, static_pct, start))
     return results
 
 

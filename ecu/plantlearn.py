@@ -25,7 +25,11 @@ between:
 4. **Fit**: eq. (1) with Coulomb friction and an input offset, the static
    friction the breakaway test measured (:func:`ecu.ident.fit_steps`), one
    dead time's least squares per sample, while the valve is held in closed
-   loop where the pulses left it.  Without the breakaway test the fit takes
+   loop where the pulses left it.  The model starts at rest ``fit_from_s``
+   into the record, within the first rest at the balancing duty: the closed
+   loop before can leave a low-friction unit moving, and a model started at
+   the record's first sample then explains that movement with a gain and a
+   time constant 20-30 % too high.  Without the breakaway test the fit takes
    static friction as large as Coulomb friction, and on units whose static
    friction is well above it the hold between the pulses, which it cannot
    explain, pulls T low and the dead time high.
@@ -69,6 +73,9 @@ class PlantLearnParams:
     break_move_pct: float = 0.3  # ... until the valve has moved this far (> 7 sigma of the sensor's noise)
     break_max_pct: float = 20.0  # ... or fails beyond this deviation
     pulses: tuple[tuple[float, float], ...] = PULSES
+    # the fit starts here in the pulses' record, the valve at rest at the balancing duty: the closed
+    # loop before may have left it moving (a low-friction unit hunting under a design for another)
+    fit_from_s: float = 0.15
     min_fit_pct: float = 80.0  # eq. (2) on the learning pulses
     K_min: float = -200.0  # (%/s) per % PWM (negative: above 50 % opens)
     K_max: float = -2.0
@@ -86,6 +93,9 @@ class PlantLearnParams:
             raise ConfigError("plant learning: pulses need durations > 0 and |deviation| <= 45 % PWM")
         if not (self.K_min < self.K_max < 0.0 and 0.0 < self.T_min_s < self.T_max_s and self.L_max_s > 0.0):
             raise ConfigError("plant learning: need K_min < K_max < 0, 0 < T_min_s < T_max_s and L_max_s > 0")
+        first_rest = self.pulses[0][0] if self.pulses and self.pulses[0][1] == 0.0 else 0.0
+        if not 0.0 <= self.fit_from_s <= first_rest:
+            raise ConfigError("plant learning: fit_from_s must lie within the pulses' first rest (deviation 0)")
         if not 0.0 <= self.min_fit_pct <= 100.0 or self.Ts <= 0.0:
             raise ConfigError("plant learning: need 0 <= min_fit_pct <= 100 and Ts > 0")
 
@@ -138,6 +148,7 @@ class PlantLearn:
         self._fit: Generator[None, None, FitResults] | None = None
         self._runner = runner
         self._future: Any = None
+        self._fit_start = 0  # the fit's first sample in the record
         self._duty_arr: Any = None
         self._pos_arr: Any = None
         self.t_end: float | None = None
@@ -241,10 +252,11 @@ class PlantLearn:
         self._duty_arr = np.asarray(self._duty, dtype=float)
         self._pos_arr = np.asarray(self._pos, dtype=float)
         duty, pos, ts, static = self._duty_arr, self._pos_arr, self.p.Ts, self.static_pct
+        start = self._fit_start = round(self.p.fit_from_s / ts)
         if self._runner is not None:
-            self._future = self._runner(fit_results, duty, pos, ts, static)
+            self._future = self._runner(fit_results, duty, pos, ts, static, start)
         else:
-            self._fit = fit_steps(duty, pos, ts, static)
+            self._fit = fit_steps(duty, pos, ts, static, start)
 
     def _fit_step(self, t: float) -> None:
         if self._future is not None:
@@ -278,6 +290,7 @@ class PlantLearn:
             p.Ts,
             source="ECU plant learning: breakaway test, open-loop pulses",
             static_pct=self.static_pct,
+            start=self._fit_start,
         )
         checks = (
             (model.fit_ident_pct >= p.min_fit_pct, f"fit {model.fit_ident_pct:.1f} % < {p.min_fit_pct:g} %"),

@@ -11,7 +11,16 @@ import math
 
 
 def simulate_friction(
-    K: float, T: float, fc: float, delay_steps: int, duty: list[float], x0: float, u0: float, ts: float, fs: float
+    K: float,
+    T: float,
+    fc: float,
+    delay_steps: int,
+    duty: list[float],
+    x0: float,
+    u0: float,
+    ts: float,
+    fs: float,
+    start: int = 0,
 ) -> list[float]:
     """Position of eq. (1) with Coulomb friction ``fc`` and static friction ``max(fs, fc)`` (% PWM) on the
     motor's input, every ``ts`` from rest.
@@ -22,7 +31,10 @@ def simulate_friction(
     speed follows the first-order lag exactly over each sample (ZOH), the
     position integrates it by the trapezoidal rule; at rest the shaft breaks
     away only once the drive leaves the static band, and it sticks where the
-    drive is within that band and its speed would change sign.
+    drive is within that band and its speed would change sign.  The shaft is at
+    rest at ``x0`` until sample ``start``; from there the commands act, those
+    sent before it included (the record's own history; before the record, the
+    motor idle at 50 %).
     """
     n = len(duty)
     fs = max(fs, fc)
@@ -33,6 +45,8 @@ def simulate_friction(
     w = 0.0
     for k in range(n):
         out[k] = x
+        if k < start:
+            continue
         net = -(duty[k - delay_steps] - 50.0 - u0) if k >= delay_steps else u0
         w_old = w
         if w == 0.0:

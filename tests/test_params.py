@@ -145,8 +145,9 @@ def test_verify_names_a_command_that_reruns_its_worst_unit_exactly(
 
     cal = params.shipped("ecu-electric.toml")
     flags = ["--learn"] if learn else []
-    n = 1 if learn else 3  # unit 0 misses the spec with the learning too (test_plant_learn.py)
-    assert main(["verify", str(cal), "--population", str(n), "--out", str(tmp_path), "--worst", "1", "-q", *flags]) == 3
+    n = 1 if learn else 3  # the worst of one unit is printed too, and unit 0 meets the spec once learned
+    rc = main(["verify", str(cal), "--population", str(n), "--out", str(tmp_path), "--worst", "1", "-q", *flags])
+    assert rc == (0 if learn else 3)
     out = capsys.readouterr().out
     command = re.search(r"worst unit file: \S+  \((wgbench run .*)\)", out)
     assert command, out

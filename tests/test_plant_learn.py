@@ -28,11 +28,12 @@ from harness.nodes import params
 
 def _truth(unit: Unit) -> tuple[float, float, float, float, float]:
     """The unit's K (ECU position-% per s per % PWM), T, dead time as the ECU sees it, Coulomb and
-    static friction, in the ECU's coordinates (the end-of-line calibration maps the stops to 0-100 %)."""
+    static friction (% PWM), in the ECU's coordinates (the end-of-line calibration maps the stops to
+    0-100 %, which scales K; the frictions are drives and keep their scale)."""
     e = unit.electric
     span = (unit.theta_closed - unit.theta_open) / 100.0
     # the ECU's command reaches the emulator one 1 ms sample after it is computed
-    return -e.K_motor / span, e.T_motor, e.L_motor + 0.001, e.friction_coulomb_pct / span, e.friction_static_pct / span
+    return -e.K_motor / span, e.T_motor, e.L_motor + 0.001, e.friction_coulomb_pct, e.friction_static_pct
 
 
 @pytest.fixture(scope="module")
@@ -42,19 +43,41 @@ def slow_heavy() -> Unit:
 
 def test_the_ecu_learns_a_unit_far_from_its_calibration(slow_heavy: Unit) -> None:
     """K 13 (calibration 20.4), T 36 ms (25.7), dead time 26 ms (20), friction x2: measured on seeds
-    1-3 K within 0.9 %, T within 1.3 %, dead time within 0.2 ms, static friction within 0.6 %; asserted
-    within 3 %, 10 %, 2 ms and 1 %."""
+    1 / 2 / 3 K within 0.7 / 3.2 / 0.7 %, T within 0.2 / 6.9 / 1.2 %, dead time within 0.6 ms, static
+    friction within 0.6 %; asserted within 4 %, 10 %, 2 ms and 1 %.  (0.9 % and 1.3 % at worst when
+    the fit started at the record's first sample; on seed 2 the dead time's cost is flat between 26
+    and 27 ms, and K and T follow the whole sample it picks.)"""
     K, T, L, fc, fs = _truth(slow_heavy)
     result = learn_plant(slow_heavy, None, seed=2)
     m = result.model
     assert m is not None, result.reason
-    assert abs(m.K_motor / K - 1.0) < 0.03, (m.K_motor, K)
+    assert abs(m.K_motor / K - 1.0) < 0.04, (m.K_motor, K)
     assert abs(m.T_motor / T - 1.0) < 0.10, (m.T_motor, T)
     assert abs(m.L_motor - L) < 0.002, (m.L_motor, L)
     assert abs(m.friction_coulomb_pct - fc) < 0.5, (m.friction_coulomb_pct, fc)
     assert m.fit_ident_pct > 95.0
     assert abs(m.friction_static_pct - fs) < 1.0, (m.friction_static_pct, fs)
     assert 1.0 < result.duration_s < 6.0
+
+
+def test_a_unit_whose_static_friction_cannot_hold_it_against_its_spring_is_learned_too() -> None:
+    """Units 158 and 187 of population seed 0: static friction 1.25 % PWM, below the return spring's
+    3.2 %, so the valve is held by the balancing duty alone.  The fit once started its model at the
+    record's first sample with the motor idle (50 %) through the dead time before it, which on such a
+    unit moves the model's valve where the real one was held: it then took K 12-18 % and T 28-32 %
+    high, Coulomb friction twice the truth, and the friction feed-forward drove the loop into a limit
+    cycle (small steps overshooting 8.5 %).  It starts 0.15 s into the record now, at rest.
+    Measured now: K within 0.3 %, T within 0.1 %, dead time within 0.2 ms, Coulomb friction within
+    0.02 % PWM; asserted within 3 %, 10 %, 1 ms, 0.2 %."""
+    pop = draw_population(200, 0)
+    for i in (158, 187):
+        K, T, L, fc, _ = _truth(pop[i])
+        m = learn_plant(pop[i], None, seed=run_seed(0, i)).model
+        assert m is not None
+        assert abs(m.K_motor / K - 1.0) < 0.03, (i, m.K_motor, K)
+        assert abs(m.T_motor / T - 1.0) < 0.10, (i, m.T_motor, T)
+        assert abs(m.L_motor - L) < 0.001, (i, m.L_motor, L)
+        assert abs(m.friction_coulomb_pct - fc) < 0.2, (i, m.friction_coulomb_pct, fc)
 
 
 def test_the_breakaway_test_measures_static_friction_and_balance() -> None:
@@ -78,9 +101,18 @@ def test_the_learned_model_redesigns_the_controller() -> None:
     shipped = params.ecu_default("electric").controller_params
     kept = ("qi", "ref_wn", "stall_integral_gain", "breakaway_cut", "q1", "q2", "kf_q_speed", "kf_r")
     assert all(getattr(p, k) == getattr(shipped, k) for k in kept)
+    # no static friction measured (not the ECU's breakaway test): no dither, no balance fed forward
+    assert (p.dither_pct, p.load_ff_pct) == (shipped.dither_pct, shipped.load_ff_pct) == (0.0, 0.0)
     assert app.plant is model
     # and without a learned model the ECU runs its calibration as flashed
     assert EcuApp(params.ecu_default("electric")).controller.p == shipped
+
+
+def test_a_measured_static_friction_sets_the_dither_and_the_balance() -> None:
+    model = Model(K_motor=-13.04, T_motor=0.0352, L_motor=0.0271, friction_coulomb_pct=3.06, friction_static_pct=5.1)
+    model = replace(model, u0_pct=-3.17)
+    p = EcuApp(with_plant(None, model)).controller.p
+    assert (p.dither_pct, p.load_ff_pct, p.friction_ff_pct) == (4.1, -3.2, 3.1)  # 0.8 of the static friction
 
 
 def test_adapt_is_the_rule_of_the_shipped_design() -> None:
@@ -158,10 +190,12 @@ def test_learning_brings_units_into_spec(index: int) -> None:
 
 
 def test_learning_is_judged_too() -> None:
-    """A unit the learned ECU still fails (unit 0: static friction 6.1 %, 2.4x the nominal, 24 ms dead
-    time): with learning the verdict can be a failure, and it is."""
-    unit = draw_population(1, 0)[0]
-    assert not verify_unit(0, unit, None, 0, learn=True).passed
+    """A unit the learned ECU still fails (unit 111 of population seed 0: static friction 4.4 % PWM,
+    K 25.8; its small step back settles in 0.36 s): with learning the verdict can be a failure, and
+    it is."""
+    unit = draw_population(112, 0)[111]
+    verdict = verify_unit(111, unit, None, 0, learn=True)
+    assert verdict.plant is not None and not verdict.passed
 
 
 def test_calibration_files_carry_the_learning_parameters(tmp_path: Path) -> None:
@@ -298,3 +332,24 @@ def test_a_learning_asked_for_in_a_safe_state_is_refused_not_left_waiting() -> N
     assert app.request_plant_learn()
     app.step(t)
     assert not app.plant_learning and app.plant_reason.startswith("refused: the ECU is in a safe state")
+
+
+def test_the_fit_starts_where_the_valve_is_at_rest() -> None:
+    """A record whose first 60 ms still move (the valve coming off the closed-loop hold, 1.7 % in
+    all): the fit from the sample where the valve is at rest recovers the unit (K within 1 %, T within
+    3 %, the dead time to the sample; measured 0.01 %, 0.04 %); from the record's first sample the
+    fit explains the movement with K 9 % low and T 23 % low (fit 98.5 % against 99.6 %)."""
+    rng = np.random.default_rng(5)
+    start = 150
+    duty = np.concatenate([np.full(round(d / 0.001), 46.8 + dev) for d, dev in PULSES])
+    pos = simulate_friction(-22.0, 0.02, 0.75, 24, duty, 50.0, -3.2, 0.001, 1.3, start)
+    pos[:60] += np.linspace(1.7, 0.0, 60)
+    pos = pos + rng.normal(0.0, 0.04, duty.size)
+    m = finish_fit(fit_results(duty, pos, 0.001, 1.3, start), duty, pos, 0.001, static_pct=1.3, start=start)
+    assert abs(m.K_motor / -22.0 - 1.0) < 0.01 and abs(m.T_motor / 0.02 - 1.0) < 0.03, m
+    assert round(m.L_motor * 1e3) == 24 and m.samples == duty.size - start
+    whole = finish_fit(fit_results(duty, pos, 0.001, 1.3), duty, pos, 0.001, static_pct=1.3)
+    assert whole.fit_ident_pct < m.fit_ident_pct - 1.0, (whole, m)
+    assert abs(whole.K_motor / -22.0 - 1.0) > 0.05 and abs(whole.T_motor / 0.02 - 1.0) > 0.15, whole
+    with pytest.raises(ValueError, match="first half"):
+        run_steps(fit_steps(duty, pos, 0.001, 1.3, duty.size // 2))

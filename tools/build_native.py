@@ -44,6 +44,7 @@ MODULES: tuple[str, ...] = (
     "ecu.plantsim",
     "ecu.observer",
     "ecu.softlanding",
+    "ecu.stiction",
     "ecu.electric",
     "ecu.pulsation",
     "ecu.autofind",
