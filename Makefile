@@ -61,7 +61,9 @@ mutation: $(STAMP)
 clean:
 	rm -rf $(VENV) build out .pytest_cache .mypy_cache .ruff_cache .hypothesis
 
-## calibration: the ECU's shipped calibration, identified on the nominal unit and designed from it
+## calibration: the ECU's shipped calibrations, identified on the nominal units and designed from them
 calibration: $(STAMP)
 	$(VENV)/bin/wgbench identify --unit params/electric-nominal.toml -o params/reference-model.toml
 	$(VENV)/bin/wgbench design params/reference-model.toml -o params/ecu-electric.toml
+	$(VENV)/bin/wgbench identify --unit params/vacuum-nominal.toml -o params/vacuum-reference-model.toml
+	$(VENV)/bin/wgbench design params/vacuum-reference-model.toml -o params/ecu-vacuum.toml

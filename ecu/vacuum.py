@@ -141,3 +141,17 @@ C2 = -24.2  # %: c_wg,min = 17.2 %, c_wg,max = 88.1 %
 T_WG_S = 0.163  # s
 HYST_PCT = 3.0  # duty %
 IDENTIFIED = StaticMap(C1, C2)
+
+
+@dataclass(frozen=True)
+class VacuumModel:
+    """An identified eq. (6)/(7) model as a model file holds it (``wgbench identify --actuator vacuum``)."""
+
+    c1: float = C1  # % position per % duty, eq. (6)
+    c2: float = C2  # % position
+    hyst_pct: float = HYST_PCT  # half-width of the duty hysteresis, duty %
+    T_wg: float = T_WG_S  # s, eq. (7)
+    fit_ramps_pct: float = 0.0  # eq. (6) alone on the ramps (eq. 2)
+    fit_ident_pct: float = 0.0  # eq. (7) on the identification steps
+    fit_valid_pct: float = 0.0  # eq. (7) on the validation steps
+    source: str = ""

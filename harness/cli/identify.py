@@ -2,8 +2,10 @@
 
 ``identify`` fits eq. (1) (with Coulomb friction) from square PWM pulses on
 the bench, or from a user's own log (``--log``, any python-can format), and
-writes a model file; ``design`` turns a model file into a calibration file
-(observer and LQR, eq. 3-12); ``verify`` runs a calibration on a population
+writes a model file; with ``--actuator vacuum`` (or a vacuum unit file) eq.
+(6)/(7) from duty ramps and steps on the bench; ``design`` turns a model file
+into a calibration file (observer and LQR, eq. 3-12; the lambda-tuned PI or
+the direction-aware controller for a vacuum model); ``verify`` runs a calibration on a population
 of units and prints the pass table.
 """
 
@@ -12,6 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from dbc.errors import ConfigError
 from harness.cli.args import add_output_arguments, add_seed_argument, finite_float, positive_int
 
 
@@ -39,10 +42,16 @@ def add_learn_argument(p: argparse.ArgumentParser) -> None:
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """``identify``, ``design`` and ``verify``."""
-    help_text = "identify eq. (1) from square PWM pulses (or a log) and write a model file with its fit (eq. 2)"
+    help_text = (
+        "identify eq. (1) from square PWM pulses (or a log), or eq. (6)/(7) of a vacuum actuator from duty"
+        " ramps and steps, and write a model file with its fit (eq. 2)"
+    )
     p = subparsers.add_parser("identify", help=help_text, description=help_text)
     add_seed_argument(p, 1, "actuator unit (default 1)")
     add_unit_argument(p)
+    p.add_argument(
+        "--actuator", choices=("electric", "vacuum"), default=None, help="default: the unit file's, else electric"
+    )
     p.add_argument("--log", type=Path, metavar="FILE", help="identify from this CAN log instead (python-can format)")
     p.add_argument("--record", type=Path, metavar="FILE", help="bench run: also record every frame to this log")
     p.add_argument("--dbc", type=Path, help="DBC to decode --log with (default: the bench's)")
@@ -85,6 +94,11 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p = subparsers.add_parser("design", help=help_text, description=help_text)
     p.add_argument("model", type=Path, help="model file (from wgbench identify -o)")
     p.add_argument("-o", "--output", type=Path, required=True, metavar="CAL", help="calibration file to write")
+    p.add_argument(
+        "--controller",
+        choices=("lambda-pi", "direction-aware"),
+        help="vacuum model: the controller to design (default lambda-pi, or --calibration's)",
+    )
     add_calibration_argument(p)
     p.set_defaults(handler=_design)
 
@@ -114,6 +128,9 @@ def _identify(args: argparse.Namespace) -> int:
 
     source: dict[str, object]
 
+    actuator = args.actuator or (params.load_unit(args.unit)[1] if args.unit else "electric")
+    if actuator == "vacuum":
+        return _identify_vacuum(args)
     if args.log is not None:
         cal = params.load_calibration(args.calibration).calibration if args.calibration else None
         signals = LogSignals(
@@ -165,12 +182,63 @@ def _identify(args: argparse.Namespace) -> int:
     return 0
 
 
-def _design(args: argparse.Namespace) -> int:
-    from harness.experiments.design import design
+def _identify_vacuum(args: argparse.Namespace) -> int:
+    from harness.cli.progress import progress
+    from harness.experiments import vacuum_id
     from harness.nodes import params
 
-    model = params.load_model(args.model)
+    if args.log is not None:
+        raise ConfigError("identify --actuator vacuum: from a log is not supported yet; the bench runs the ramps")
+    unit = None
+    if args.unit:
+        unit, kind = params.load_unit(args.unit)
+        if kind != "vacuum":
+            raise ConfigError(f"{args.unit}: an {kind} unit, not a vacuum one")
+    name = f"unit file {args.unit}" if args.unit else f"unit {args.seed}"
+    with progress("identifying on the bench", None, quiet=args.quiet):
+        r = vacuum_id.identify(args.seed, unit=unit)
+    model = vacuum_id.to_model(r, f"bench, {name}, open-loop duty ramps and steps")
+    if args.output:
+        params.dump_model(model, args.output)
+    if args.json:
+        import dataclasses
+
+        from harness.cli.results import emit
+
+        emit({"command": "identify", "actuator": "vacuum", "model": dataclasses.asdict(model)})
+        return 0
+    print(f"{name}, open-loop duty ramps (3 operating points) and steps through WG_Demand")
+    print(f"f_wg (eq. 6): position = {model.c1:.3f} * duty {model.c2:+.2f} %, hysteresis +-{model.hyst_pct:.2f} % duty")
+    print(f"T_wg (eq. 7) = {model.T_wg * 1e3:.1f} ms")
+    print(
+        f"model fit (eq. 2): ramps {model.fit_ramps_pct:.2f} %, identification steps {model.fit_ident_pct:.2f} %,"
+        f" validation steps {model.fit_valid_pct:.2f} %"
+    )
+    if args.output:
+        print(f"model: {args.output}")
+    return 0
+
+
+def _design(args: argparse.Namespace) -> int:
+    from harness.experiments.design import design, design_vacuum
+    from harness.nodes import params
+
     base = params.load_calibration(args.calibration) if args.calibration else None
+    if params.model_actuator(args.model) == "vacuum":
+        vm = params.load_vacuum_model(args.model)
+        cfg = design_vacuum(vm, base, args.controller)
+        header = (
+            f"vacuum ECU calibration designed by `wgbench design` from {args.model.name}\n"
+            f"model: f_wg = {vm.c1:.4f} * duty {vm.c2:+.3f} %, hysteresis {vm.hyst_pct:.2f} % duty, "
+            f"T_wg {vm.T_wg * 1e3:.1f} ms ({vm.source})"
+        )
+        params.dump_calibration(cfg, args.output, header=header)
+        print(f"controller {cfg.controller or 'lambda-pi'}: {cfg.controller_params}")
+        print(f"calibration: {args.output}")
+        return 0
+    if args.controller is not None:
+        raise ConfigError(f"{args.model}: an electric model; --controller is for vacuum models")
+    model = params.load_model(args.model)
     cfg = design(model, base)
     header = (
         f"ECU calibration designed by `wgbench design` from {args.model.name}\n"

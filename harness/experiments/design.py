@@ -20,17 +20,25 @@ look-ahead (dead time + time constant + half its speed window).
 
 The plant-dependent part is :func:`ecu.adapt.adapt`, the rule the ECU also
 applies on line to the model it learns on its own unit (:mod:`ecu.plantlearn`).
+
+:func:`design_vacuum` does the same for a vacuum actuator's eq. (6)/(7) model
+(``wgbench identify --actuator vacuum``): the lambda-tuned PI or the
+direction-aware controller.
 """
 
 from __future__ import annotations
 
 from dataclasses import replace
 
+from dbc.errors import ConfigError
 from ecu.adapt import adapt
 from ecu.app import EcuConfig
 from ecu.autofind import AutoFindParams
+from ecu.direction_aware import DirectionAwareParams
 from ecu.electric import ElectricControllerParams
-from harness.nodes.params import Model
+from ecu.lambda_pi import LambdaPIParams
+from ecu.registry import DEFAULT_CONTROLLER
+from harness.nodes.params import Model, VacuumModel
 
 REF_WN = 40.0  # rad/s: 2 % of a step in 0.15 s plus the dead time, within fig. 14's 0.3 s
 # The integral action, designed for the population rather than for the one identified unit: static
@@ -74,3 +82,30 @@ def design(model: Model, base: EcuConfig | None = None) -> EcuConfig:
     )
     params, autofind = adapt(ctl, base.autofind or AutoFindParams(), model)  # the rule the ECU applies on line
     return replace(base, actuator="electric", controller=None, controller_params=params, autofind=autofind)
+
+
+def design_vacuum(model: VacuumModel, base: EcuConfig | None = None, controller: str | None = None) -> EcuConfig:
+    """The vacuum ECU's configuration for an identified eq. (6)/(7) model.
+
+    The lambda-tuned PI (the default) takes the static map and T_wg, its lambda from ``base`` (or its
+    default); the direction-aware controller the static map and the duty hysteresis, the rest of its
+    design from ``base`` (it is reasoned in :mod:`ecu.direction_aware`, not identified).  Rounded
+    to what the identification resolves (c1 to 0.01, c2 to 0.1 %, hysteresis to 0.1 % duty, T_wg to
+    1 ms), so re-identifying the same unit gives the same calibration.
+    """
+    base = base or EcuConfig(actuator="vacuum")
+    if base.actuator != "vacuum":
+        base = EcuConfig(actuator="vacuum")
+    name = controller or base.controller or DEFAULT_CONTROLLER["vacuum"]
+    c1, c2 = round(model.c1, 2), round(model.c2, 1)
+    params: LambdaPIParams | DirectionAwareParams
+    if name == "lambda-pi":
+        own = base.controller_params if isinstance(base.controller_params, LambdaPIParams) else LambdaPIParams()
+        params = replace(own, c1=c1, c2=c2, T_wg=round(model.T_wg, 3))
+    elif name == "direction-aware":
+        da = base.controller_params if isinstance(base.controller_params, DirectionAwareParams) else None
+        params = replace(da or DirectionAwareParams(), c1=c1, c2=c2, hyst_pct=round(model.hyst_pct, 1))
+    else:
+        raise ConfigError(f"no vacuum design for controller {name!r}; choose lambda-pi or direction-aware")
+    controller_name = None if name == DEFAULT_CONTROLLER["vacuum"] else name
+    return replace(base, actuator="vacuum", controller=controller_name, controller_params=params)

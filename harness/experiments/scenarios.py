@@ -31,6 +31,7 @@ import numpy as np
 
 from dbc.errors import ConfigError
 from ecu.app import EcuConfig
+from ecu.registry import DEFAULT_CONTROLLER
 from harness.analysis.metrics import step_metrics
 from harness.analysis.trace import Trace
 from harness.experiments import catalogue
@@ -235,6 +236,8 @@ def scenario_config(scenario: Scenario, base: EcuConfig | None = None) -> EcuCon
     changes: dict[str, Any] = dict(scenario.ecu)
     if scenario.controller is not None:
         changes["controller"] = scenario.controller
+        if scenario.controller != (base.controller or DEFAULT_CONTROLLER.get(base.actuator)):
+            changes["controller_params"] = None  # the calibration's parameters are another controller's
     if scenario.controller_params is not None:
         changes["controller_params"] = scenario.controller_params
     return replace(base, **changes)

@@ -23,6 +23,7 @@ import numpy as np
 
 from ecu import vacuum
 from ecu.ident import model_fit
+from emulator.unit import Unit
 from harness.experiments.ident import open_loop_response
 from harness.sim import SimBench, run_in_sim_time
 
@@ -69,6 +70,20 @@ class VacuumIdentified:
     fit_valid_pct: float  # eq. (7) on the validation steps
 
 
+def to_model(r: VacuumIdentified, source: str = "") -> vacuum.VacuumModel:
+    """What a model file keeps of an identification."""
+    return vacuum.VacuumModel(
+        c1=r.fmap.c1,
+        c2=r.fmap.c2,
+        hyst_pct=r.hyst_pct,
+        T_wg=r.T_wg,
+        fit_ramps_pct=r.fit_ramps_pct,
+        fit_ident_pct=r.fit_ident_pct,
+        fit_valid_pct=r.fit_valid_pct,
+        source=source,
+    )
+
+
 def ramp(ramp_s: float, hold_s: float = 1.0) -> tuple[tuple[float, float], ...]:
     """0 -> 100 -> 0 % duty in DBC-resolution steps, ``ramp_s`` each way, after ``hold_s`` at 0 %."""
     n = round(100.0 / DUTY_LSB)
@@ -87,38 +102,51 @@ async def record(bench: SimBench, segments: tuple[tuple[float, float], ...]) -> 
     return open_loop_response(bench, t0)
 
 
-async def _ramp_record(seed: int | None, rpm: float, throttle: float, ramp_s: float) -> tuple[Array, Array]:
-    async with SimBench(actuator="vacuum", seed=seed, engine_rpm=rpm, throttle_pct=throttle, start_pct=0.0) as bench:
+async def _ramp_record(
+    seed: int | None, rpm: float, throttle: float, ramp_s: float, unit: Unit | None = None
+) -> tuple[Array, Array]:
+    async with SimBench(
+        actuator="vacuum", seed=seed, unit=unit, engine_rpm=rpm, throttle_pct=throttle, start_pct=0.0
+    ) as bench:
         return await record(bench, ramp(ramp_s))
 
 
-async def _steps_record(seed: int | None) -> tuple[tuple[Array, Array], tuple[Array, Array]]:
+async def _steps_record(seed: int | None, unit: Unit | None = None) -> tuple[tuple[Array, Array], tuple[Array, Array]]:
     rpm, throttle = STEP_POINT
-    async with SimBench(actuator="vacuum", seed=seed, engine_rpm=rpm, throttle_pct=throttle, start_pct=30.0) as bench:
+    async with SimBench(
+        actuator="vacuum", seed=seed, unit=unit, engine_rpm=rpm, throttle_pct=throttle, start_pct=30.0
+    ) as bench:
         ident = await record(bench, IDENT_STEPS)
         valid = await record(bench, VALID_STEPS)
     return ident, valid
 
 
 def record_ramps(
-    seed: int | None = None, ramp_s: float = 40.0, points: tuple[tuple[float, float], ...] = RAMP_POINTS
+    seed: int | None = None,
+    ramp_s: float = 40.0,
+    points: tuple[tuple[float, float], ...] = RAMP_POINTS,
+    unit: Unit | None = None,
 ) -> list[tuple[Array, Array]]:
     """(duty, position) per 1 ms of each ramp experiment, one per operating point."""
     out = []
     for rpm, thr in points:
 
         async def one(rpm: float = rpm, thr: float = thr) -> tuple[Array, Array]:
-            return await _ramp_record(seed, rpm, thr, ramp_s)
+            return await _ramp_record(seed, rpm, thr, ramp_s, unit)
 
         out.append(run_in_sim_time(one))
     return out
 
 
 def identify(
-    seed: int | None = None, ramp_s: float = 40.0, points: tuple[tuple[float, float], ...] = RAMP_POINTS
+    seed: int | None = None,
+    ramp_s: float = 40.0,
+    points: tuple[tuple[float, float], ...] = RAMP_POINTS,
+    unit: Unit | None = None,
 ) -> VacuumIdentified:
-    """Identify eq. (6)/(7) on unit ``seed`` (``None``: the nominal unit) and validate it (eq. 2)."""
-    ramps = record_ramps(seed, ramp_s, points)
+    """Identify eq. (6)/(7) on unit ``seed`` (``None``: the nominal unit), or on ``unit``, and validate it
+    (eq. 2)."""
+    ramps = record_ramps(seed, ramp_s, points, unit)
     u_all = np.concatenate([u for u, _ in ramps])
     y_all = np.concatenate([y for _, y in ramps])
     fmap = vacuum.fit_static_map(u_all, y_all)
@@ -126,7 +154,7 @@ def identify(
     for u, y in ramps:
         top = int(np.argmax(u))  # the turn from up to down
         halves.append(vacuum.hysteresis_half_width(u[:top], y[:top], u[top:], y[top:]))
-    (u_id, y_id), (u_va, y_va) = run_in_sim_time(lambda: _steps_record(seed))
+    (u_id, y_id), (u_va, y_va) = run_in_sim_time(lambda: _steps_record(seed, unit))
     T_wg = vacuum.fit_time_constant(u_id, y_id, TS, fmap)
     return VacuumIdentified(
         fmap,

@@ -18,6 +18,7 @@ from ecu.lambda_pi import LambdaPIParams
 from ecu.pulsation import PulsationParams
 from ecu.registry import CONTROLLER_PARAMS, DEFAULT_CONTROLLER
 from ecu.softlanding import SoftLandingParams, TighteningParams
+from ecu.vacuum import VacuumModel
 from emulator.electric import ElectricParams
 from emulator.sensor import SensorParams
 from emulator.unit import Unit
@@ -187,6 +188,15 @@ RANGES: dict[type, dict[str, Range]] = {
     PulsationParams: {"n_v": (1, 16, ""), "order": (1, 4, ""), "Ts": (1e-4, 0.1, "s")},
     LambdaPIParams: {"lam": (0.01, 100.0, ""), "T_wg": (1e-3, 10.0, "s"), "Ts": (1e-4, 0.1, "s")},
     DirectionAwareParams: {"Ts": (1e-4, 0.1, "s")},
+    VacuumModel: {
+        "c1": (0.01, 100.0, "% position per % duty"),
+        "c2": (-1000.0, 1000.0, "%"),
+        "hyst_pct": (0.0, 50.0, "duty %"),
+        "T_wg": (1e-3, 10.0, "s"),
+        "fit_ramps_pct": (-1e6, 100.0, "%"),
+        "fit_ident_pct": (-1e6, 100.0, "%"),
+        "fit_valid_pct": (-1e6, 100.0, "%"),
+    },
     Model: {
         "K_motor": (-1000.0, -0.1, "(%/s)/% PWM"),
         "T_motor": (1e-4, 1.0, "s"),

@@ -10,8 +10,9 @@
   ``[calibration]`` (the stop voltages), ``[limits]``, ``[autofind]``,
   ``[pulsation]`` and ``[controller_params]``, whose fields are those of the
   controller the file names (:data:`ecu.registry.CONTROLLER_PARAMS`).
-* A **model file** (:class:`Model`) is what ``wgbench identify`` found and
-  ``wgbench design`` reads; a ``[spread]`` section (:class:`Spread`) is the
+* A **model file** (:class:`Model` in ``[model]``, eq. 1; or
+  :class:`~ecu.vacuum.VacuumModel` in ``[vacuum_model]``, eq. 6/7) is what
+  ``wgbench identify`` found and ``wgbench design`` reads; a ``[spread]`` section (:class:`Spread`) is the
   population ``wgbench verify`` draws.
 
 The schema is the dataclasses themselves: their fields, types and defaults
@@ -51,12 +52,13 @@ from ecu.app import EcuConfig
 from ecu.registry import CONTROLLER_PARAMS, DEFAULT_CONTROLLER
 from emulator.unit import Unit
 from harness.native import source_path
-from harness.nodes.param_schema import ACTUATORS, CHOICES, RANGES, Model, Spread
+from harness.nodes.param_schema import ACTUATORS, CHOICES, RANGES, Model, Spread, VacuumModel
 
 __all__ = [
     "RANGES",
     "Model",
     "Spread",
+    "VacuumModel",
     "dump_calibration",
     "dump_model",
     "dump_unit",
@@ -64,6 +66,8 @@ __all__ = [
     "load_model",
     "load_spread",
     "load_unit",
+    "load_vacuum_model",
+    "model_actuator",
     "shipped",
 ]
 
@@ -240,7 +244,22 @@ def load_calibration(path: Path | str) -> EcuConfig:
 def load_model(path: Path | str) -> Model:
     """An identified model from a model file (its ``[model]`` section)."""
     reader, data = _read(path)
+    if "vacuum_model" in data and "model" not in data:
+        raise ConfigError(f"{path}: a vacuum model (eq. 6/7), not an electric one (eq. 1)")
     return reader.build(Model, data.get("model", {}), "model.")
+
+
+def load_vacuum_model(path: Path | str) -> VacuumModel:
+    """An identified vacuum model from a model file (its ``[vacuum_model]`` section)."""
+    reader, data = _read(path)
+    if "vacuum_model" not in data:
+        raise ConfigError(f"{path}: no [vacuum_model] section (an electric model file?)")
+    return reader.build(VacuumModel, data["vacuum_model"], "vacuum_model.")
+
+
+def model_actuator(path: Path | str) -> str:
+    """Which actuator a model file describes: "vacuum" for a ``[vacuum_model]``, else "electric"."""
+    return "vacuum" if "vacuum_model" in _read(path)[1] else "electric"
 
 
 # --- writing ----------------------------------------------------------------------------
@@ -296,9 +315,10 @@ def dump_calibration(config: EcuConfig, path: Path | str, header: str = "") -> P
     return _write(path, to_table(config), header or "ECU calibration (wgbench calibration file)")
 
 
-def dump_model(model: Model, path: Path | str, header: str = "") -> Path:
-    """Write a model file."""
-    return _write(path, {"model": to_table(model)}, header or "identified actuator model (wgbench model file)")
+def dump_model(model: Model | VacuumModel, path: Path | str, header: str = "") -> Path:
+    """Write a model file (``[model]``: eq. 1; ``[vacuum_model]``: eq. 6/7)."""
+    key = "vacuum_model" if isinstance(model, VacuumModel) else "model"
+    return _write(path, {key: to_table(model)}, header or "identified actuator model (wgbench model file)")
 
 
 def shipped(name: str) -> Path:
@@ -314,9 +334,17 @@ def shipped(name: str) -> Path:
 def ecu_default(actuator: str = "electric") -> EcuConfig:
     """What the ECU is flashed with when nobody says otherwise: for the electric actuator the shipped
     calibration (``ecu-electric.toml``: identified on the reference unit and designed from it, ``make
-    calibration``), not the controller's built-in parameters; for the vacuum actuator, which has no
-    identified calibration yet, the ECU's own defaults."""
-    return _shipped_electric() if actuator == "electric" else EcuConfig(actuator=actuator)
+    calibration``), not the controller's built-in parameters; for the vacuum actuator
+    ``ecu-vacuum.toml``, designed the same way from the vacuum reference unit's eq. (6)/(7)."""
+    if actuator == "electric":
+        return _shipped_electric()
+    return _shipped_vacuum() if actuator == "vacuum" else EcuConfig(actuator=actuator)
+
+
+@functools.cache
+def _shipped_vacuum() -> EcuConfig:
+    """``ecu-vacuum.toml``, read once per process."""
+    return load_calibration(shipped("ecu-vacuum.toml"))
 
 
 @functools.cache

@@ -1,0 +1,75 @@
+"""The vacuum actuator's identify -> design workflow: a model file of eq. (6)/(7), a calibration file
+for the lambda-tuned PI or the direction-aware controller, and the shipped vacuum calibration made
+that way."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from ecu import vacuum
+from ecu.direction_aware import DirectionAwareParams
+from ecu.lambda_pi import LambdaPIParams
+from harness.cli import main
+from harness.experiments import vacuum_id
+from harness.experiments.design import design_vacuum
+from harness.experiments.scenarios import run_scenario
+from harness.nodes import params
+
+
+def test_the_shipped_vacuum_calibration_is_the_design_of_its_reference_model() -> None:
+    model = params.load_vacuum_model(params.shipped("vacuum-reference-model.toml"))
+    shipped = params.load_calibration(params.shipped("ecu-vacuum.toml"))
+    assert design_vacuum(model) == shipped == params.ecu_default("vacuum")
+    p = shipped.controller_params
+    assert isinstance(p, LambdaPIParams)
+    # the ECU's identified constants (ecu.vacuum) are that model, rounded
+    assert (p.c1, p.c2, p.T_wg) == (vacuum.C1, vacuum.C2, vacuum.T_WG_S)
+    assert round(model.hyst_pct, 1) == vacuum.HYST_PCT
+
+
+def test_design_takes_the_map_and_the_lag_or_the_play_from_the_model() -> None:
+    model = vacuum.VacuumModel(c1=1.234, c2=-20.06, hyst_pct=4.26, T_wg=0.2104)
+    pi = design_vacuum(model)
+    assert pi.actuator == "vacuum" and pi.controller is None
+    assert isinstance(pi.controller_params, LambdaPIParams)
+    assert (pi.controller_params.c1, pi.controller_params.c2, pi.controller_params.T_wg) == (1.23, -20.1, 0.21)
+    da = design_vacuum(model, controller="direction-aware")
+    assert da.controller == "direction-aware" and isinstance(da.controller_params, DirectionAwareParams)
+    assert (da.controller_params.c1, da.controller_params.hyst_pct) == (1.23, 4.3)
+    # what the model does not tell stays the base calibration's
+    base = params.ecu_default("vacuum")
+    tuned = design_vacuum(model, base.__class__(actuator="vacuum", controller_params=LambdaPIParams(lam=1.5)))
+    assert tuned.controller_params.lam == 1.5
+
+
+def test_identify_and_design_on_the_command_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The commands `make calibration` runs, on a shorter experiment (20 s ramps at one operating
+    point): a model file, then a calibration that runs the vacuum scenarios."""
+    full = vacuum_id.identify
+    monkeypatch.setattr(vacuum_id, "identify", lambda seed, unit=None: full(seed, 20.0, (vacuum_id.STEP_POINT,), unit))
+    model_file, cal_file = tmp_path / "vac-model.toml", tmp_path / "ecu-vac.toml"
+    unit = str(params.shipped("vacuum-nominal.toml"))
+    assert main(["identify", "--unit", unit, "-o", str(model_file), "-q"]) == 0
+    assert params.model_actuator(model_file) == "vacuum"
+    model = params.load_vacuum_model(model_file)
+    assert model.c1 == pytest.approx(vacuum.C1, rel=0.04) and model.fit_valid_pct > 80.0
+    assert main(["design", str(model_file), "-o", str(cal_file), "--controller", "direction-aware"]) == 0
+    cal = params.load_calibration(cal_file)
+    assert cal.controller == "direction-aware" and cal.controller_params.c1 == round(model.c1, 2)
+    assert run_scenario("fig17-da", ecu_config=cal).passed
+
+
+def test_the_vacuum_commands_refuse_what_they_cannot_do(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    log = tmp_path / "capture.asc"
+    log.write_text("")
+    assert main(["identify", "--actuator", "vacuum", "--log", str(log)]) == 1
+    assert "not supported" in capsys.readouterr().err
+    assert main(["identify", "--unit", str(params.shipped("electric-nominal.toml")), "--actuator", "vacuum"]) == 1
+    assert "not a vacuum one" in capsys.readouterr().err
+    ref = str(params.shipped("reference-model.toml"))
+    assert main(["design", ref, "-o", str(tmp_path / "x.toml"), "--controller", "lambda-pi"]) == 1
+    assert "electric model" in capsys.readouterr().err
+    with pytest.raises(Exception, match="vacuum model"):
+        params.load_model(params.shipped("vacuum-reference-model.toml"))
