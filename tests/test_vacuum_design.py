@@ -12,9 +12,7 @@ from ecu import vacuum
 from ecu.direction_aware import DirectionAwareParams
 from ecu.lambda_pi import LambdaPIParams
 from harness.cli import main
-from harness.experiments import vacuum_id
 from harness.experiments.design import design_vacuum
-from harness.experiments.scenarios import run_scenario
 from harness.nodes import params
 
 
@@ -42,23 +40,6 @@ def test_design_takes_the_map_and_the_lag_or_the_play_from_the_model() -> None:
     base = params.ecu_default("vacuum")
     tuned = design_vacuum(model, base.__class__(actuator="vacuum", controller_params=LambdaPIParams(lam=1.5)))
     assert tuned.controller_params.lam == 1.5
-
-
-def test_identify_and_design_on_the_command_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The commands `make calibration` runs, on a shorter experiment (20 s ramps at one operating
-    point): a model file, then a calibration that runs the vacuum scenarios."""
-    full = vacuum_id.identify
-    monkeypatch.setattr(vacuum_id, "identify", lambda seed, unit=None: full(seed, 20.0, (vacuum_id.STEP_POINT,), unit))
-    model_file, cal_file = tmp_path / "vac-model.toml", tmp_path / "ecu-vac.toml"
-    unit = str(params.shipped("vacuum-nominal.toml"))
-    assert main(["identify", "--unit", unit, "-o", str(model_file), "-q"]) == 0
-    assert params.model_actuator(model_file) == "vacuum"
-    model = params.load_vacuum_model(model_file)
-    assert model.c1 == pytest.approx(vacuum.C1, rel=0.04) and model.fit_valid_pct > 80.0
-    assert main(["design", str(model_file), "-o", str(cal_file), "--controller", "direction-aware"]) == 0
-    cal = params.load_calibration(cal_file)
-    assert cal.controller == "direction-aware" and cal.controller_params.c1 == round(model.c1, 2)
-    assert run_scenario("fig17-da", ecu_config=cal).passed
 
 
 def test_the_vacuum_commands_refuse_what_they_cannot_do(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from ecu import vacuum
+from emulator.unit import Unit
+from harness.cli import main
+from harness.experiments import vacuum_id
+from harness.experiments.scenarios import run_scenario
 from harness.experiments.vacuum_id import STEP_POINT, identify
+from harness.nodes import params
 
 
 @pytest.fixture(scope="module")
@@ -35,3 +42,28 @@ def test_model_fit_eq2_is_like_the_papers(identified) -> None:
     assert 80.0 < identified.fit_valid_pct < 95.0
     assert 80.0 < identified.fit_ident_pct < 95.0
     assert identified.fit_ramps_pct > 85.0
+
+
+def test_identify_and_design_on_the_command_line(
+    identified: vacuum_id.VacuumIdentified, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The commands `make calibration` runs, on this module's shorter experiment: a model file, then a
+    calibration that runs the vacuum scenarios."""
+    asked = []
+
+    def shorter(seed: int | None, unit: Unit | None = None) -> vacuum_id.VacuumIdentified:
+        asked.append(unit)
+        return identified
+
+    monkeypatch.setattr(vacuum_id, "identify", shorter)
+    model_file, cal_file = tmp_path / "vac-model.toml", tmp_path / "ecu-vac.toml"
+    unit = str(params.shipped("vacuum-nominal.toml"))
+    assert main(["identify", "--unit", unit, "-o", str(model_file), "-q"]) == 0
+    assert asked == [params.load_unit(unit)[0]]
+    assert params.model_actuator(model_file) == "vacuum"
+    model = params.load_vacuum_model(model_file)
+    assert model.c1 == pytest.approx(vacuum.C1, rel=0.04) and model.fit_valid_pct > 80.0
+    assert main(["design", str(model_file), "-o", str(cal_file), "--controller", "direction-aware"]) == 0
+    cal = params.load_calibration(cal_file)
+    assert cal.controller == "direction-aware" and cal.controller_params.c1 == round(model.c1, 2)
+    assert run_scenario("fig17-da", ecu_config=cal).passed
