@@ -322,6 +322,8 @@ class ElectricController:
         dither = 0.0
         if p.dither_pct and tp is None and not landing:
             dither = self.dither.step(self._rest_samples, e_lag, demand_pct)
+        elif self.dither.active:
+            self.dither.reset()  # near a stop or onto the seat: soft-landing and tightening act alone
         if p.friction_ff_pct:
             # the friction to overcome acts against the motion the error asks
             # for; ramped, not sign(e), so sensor noise at rest cannot toggle it
