@@ -46,7 +46,8 @@ def test_the_vacuum_commands_refuse_what_they_cannot_do(tmp_path: Path, capsys: 
     log = tmp_path / "capture.asc"
     log.write_text("")
     assert main(["identify", "--actuator", "vacuum", "--log", str(log)]) == 1
-    assert "not supported" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "no frames" in err and len(err.strip().splitlines()) == 1, err
     assert main(["identify", "--unit", str(params.shipped("electric-nominal.toml")), "--actuator", "vacuum"]) == 1
     assert "not a vacuum one" in capsys.readouterr().err
     ref = str(params.shipped("reference-model.toml"))

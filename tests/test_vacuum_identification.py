@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from dbc.errors import ConfigError
 from ecu import vacuum
 from emulator.unit import Unit
 from harness.cli import main
@@ -13,6 +14,7 @@ from harness.experiments import vacuum_id
 from harness.experiments.scenarios import run_scenario
 from harness.experiments.vacuum_id import STEP_POINT, identify
 from harness.nodes import params
+from harness.sim import SimBench, run_in_sim_time
 
 
 @pytest.fixture(scope="module")
@@ -67,3 +69,37 @@ def test_identify_and_design_on_the_command_line(
     cal = params.load_calibration(cal_file)
     assert cal.controller == "direction-aware" and cal.controller_params.c1 == round(model.c1, 2)
     assert run_scenario("fig17-da", ecu_config=cal).passed
+
+
+def test_a_users_log_gives_the_bench_identification_of_the_same_run(tmp_path: Path) -> None:
+    """One recorded run (a 10 s ramp up and down, then duty steps), read back as a user's capture: its
+    ramp and its steps are told apart, and the model is the one fitted on the bench's own record of the
+    same run (the same samples: equal to rounding)."""
+    log = tmp_path / "vacuum.blf"
+    rpm, throttle = STEP_POINT
+
+    async def run() -> tuple[tuple[float, float], tuple[float, float], list[tuple[vacuum.Array, vacuum.Array]]]:
+        async with SimBench(
+            actuator="vacuum", seed=None, engine_rpm=rpm, throttle_pct=throttle, start_pct=0.0, record=log
+        ) as bench:
+            t0 = bench.now
+            ramp = await vacuum_id.record(bench, vacuum_id.ramp(10.0))
+            t1 = bench.now
+            steps = await vacuum_id.record(bench, vacuum_id.IDENT_STEPS[:5])
+            return (t0 + 0.05, t1), (t1 + 0.05, bench.now), [ramp, steps]
+
+    w_ramp, w_steps, (ramp, steps) = run_in_sim_time(run)
+    on_bench = vacuum_id.fit([ramp], steps)
+    from_log = vacuum_id.identify_log(log, windows=[w_steps, w_ramp])  # in any order
+    assert from_log.fmap.c1 == pytest.approx(on_bench.fmap.c1, rel=1e-9)
+    assert from_log.fmap.c2 == pytest.approx(on_bench.fmap.c2, rel=1e-9)
+    assert from_log.T_wg == pytest.approx(on_bench.T_wg, rel=1e-9)
+    assert from_log.hyst_pct == pytest.approx(on_bench.hyst_pct, rel=1e-9)
+    assert from_log.fit_ident_pct > 80.0
+    with pytest.raises(ConfigError, match="needs a duty ramp"):
+        vacuum_id.identify_log(log, windows=[w_steps])
+    # the same on the command line, into a model file
+    model_file = tmp_path / "model.toml"
+    argv = ["identify", "--actuator", "vacuum", "--log", str(log), "-o", str(model_file), "-q"]
+    assert main([*argv, "--window", *map(str, w_ramp), "--valid-window", *map(str, w_steps)]) == 0
+    assert params.load_vacuum_model(model_file).c1 == pytest.approx(on_bench.fmap.c1, rel=1e-9)

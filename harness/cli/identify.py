@@ -3,7 +3,7 @@
 ``identify`` fits eq. (1) (with Coulomb friction) from square PWM pulses on
 the bench, or from a user's own log (``--log``, any python-can format), and
 writes a model file; with ``--actuator vacuum`` (or a vacuum unit file) eq.
-(6)/(7) from duty ramps and steps on the bench; ``design`` turns a model file
+(6)/(7) from duty ramps and steps, on the bench or in a log; ``design`` turns a model file
 into a calibration file (observer and LQR, eq. 3-12; the lambda-tuned PI or
 the direction-aware controller for a vacuum model); ``verify`` runs a calibration on a population
 of units and prints the pass table.
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from dbc.errors import ConfigError
 from harness.cli.args import add_output_arguments, add_seed_argument, finite_float, positive_int
@@ -123,7 +124,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 
 def _identify(args: argparse.Namespace) -> int:
     from harness.cli.progress import progress
-    from harness.experiments.ident import LogSignals, identify, identify_log
+    from harness.experiments.ident import identify, identify_log
     from harness.nodes import params
 
     source: dict[str, object]
@@ -132,21 +133,7 @@ def _identify(args: argparse.Namespace) -> int:
     if actuator == "vacuum":
         return _identify_vacuum(args)
     if args.log is not None:
-        cal = params.load_calibration(args.calibration).calibration if args.calibration else None
-        signals = LogSignals(
-            command=args.command_signal,
-            position=args.position,
-            voltage=None if args.position else args.voltage,
-            v_closed=args.v_closed if args.v_closed is not None else (cal.v_closed if cal else 0.5),
-            v_open=args.v_open if args.v_open is not None else (cal.v_open if cal else 4.5),
-            command_scale=args.command_scale,
-            command_offset=args.command_offset,
-            position_scale=args.position_scale,
-            position_offset=args.position_offset,
-        )
-        windows = None
-        if args.window:
-            windows = [tuple(args.window)] + ([tuple(args.valid_window)] if args.valid_window else [])
+        signals, windows = _log_signals(args)
         with progress("identifying", None, quiet=args.quiet):
             r = identify_log(args.log, signals, dbc=args.dbc, windows=windows)
         source = {"kind": "log", "log": str(args.log)}
@@ -182,22 +169,50 @@ def _identify(args: argparse.Namespace) -> int:
     return 0
 
 
+def _log_signals(args: argparse.Namespace) -> tuple[Any, list[tuple[float, float]] | None]:
+    """The log's signals and windows the options name."""
+    from harness.experiments.ident import LogSignals
+    from harness.nodes import params
+
+    cal = params.load_calibration(args.calibration).calibration if args.calibration else None
+    signals = LogSignals(
+        command=args.command_signal,
+        position=args.position,
+        voltage=None if args.position else args.voltage,
+        v_closed=args.v_closed if args.v_closed is not None else (cal.v_closed if cal else 0.5),
+        v_open=args.v_open if args.v_open is not None else (cal.v_open if cal else 4.5),
+        command_scale=args.command_scale,
+        command_offset=args.command_offset,
+        position_scale=args.position_scale,
+        position_offset=args.position_offset,
+    )
+    windows = None
+    if args.window:
+        windows = [tuple(args.window)] + ([tuple(args.valid_window)] if args.valid_window else [])
+    return signals, windows
+
+
 def _identify_vacuum(args: argparse.Namespace) -> int:
     from harness.cli.progress import progress
     from harness.experiments import vacuum_id
     from harness.nodes import params
 
     if args.log is not None:
-        raise ConfigError("identify --actuator vacuum: from a log is not supported yet; the bench runs the ramps")
-    unit = None
-    if args.unit:
-        unit, kind = params.load_unit(args.unit)
-        if kind != "vacuum":
-            raise ConfigError(f"{args.unit}: an {kind} unit, not a vacuum one")
-    name = f"unit file {args.unit}" if args.unit else f"unit {args.seed}"
-    with progress("identifying on the bench", None, quiet=args.quiet):
-        r = vacuum_id.identify(args.seed, unit=unit)
-    model = vacuum_id.to_model(r, f"bench, {name}, open-loop duty ramps and steps")
+        signals, windows = _log_signals(args)
+        with progress("identifying", None, quiet=args.quiet):
+            r = vacuum_id.identify_log(args.log, signals, dbc=args.dbc, windows=windows)
+        name = f"log {args.log}"
+        model = vacuum_id.to_model(r, f"log {args.log.name}")
+    else:
+        unit = None
+        if args.unit:
+            unit, kind = params.load_unit(args.unit)
+            if kind != "vacuum":
+                raise ConfigError(f"{args.unit}: an {kind} unit, not a vacuum one")
+        name = f"unit file {args.unit}" if args.unit else f"unit {args.seed}"
+        with progress("identifying on the bench", None, quiet=args.quiet):
+            r = vacuum_id.identify(args.seed, unit=unit)
+        model = vacuum_id.to_model(r, f"bench, {name}, open-loop duty ramps and steps")
     if args.output:
         params.dump_model(model, args.output)
     if args.json:
@@ -207,7 +222,11 @@ def _identify_vacuum(args: argparse.Namespace) -> int:
 
         emit({"command": "identify", "actuator": "vacuum", "model": dataclasses.asdict(model)})
         return 0
-    print(f"{name}, open-loop duty ramps (3 operating points) and steps through WG_Demand")
+    print(
+        f"{name}: open-loop duty ramps and steps"
+        if args.log
+        else f"{name}, open-loop duty ramps (3 operating points) and steps through WG_Demand"
+    )
     print(f"f_wg (eq. 6): position = {model.c1:.3f} * duty {model.c2:+.2f} %, hysteresis +-{model.hyst_pct:.2f} % duty")
     print(f"T_wg (eq. 7) = {model.T_wg * 1e3:.1f} ms")
     print(

@@ -18,13 +18,15 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from dbc.errors import ConfigError
 from ecu import vacuum
 from ecu.ident import model_fit
 from emulator.unit import Unit
-from harness.experiments.ident import open_loop_response
+from harness.experiments.ident import LogSignals, log_segments, open_loop_response
 from harness.sim import SimBench, run_in_sim_time
 
 Array = vacuum.Array
@@ -147,6 +149,15 @@ def identify(
     """Identify eq. (6)/(7) on unit ``seed`` (``None``: the nominal unit), or on ``unit``, and validate it
     (eq. 2)."""
     ramps = record_ramps(seed, ramp_s, points, unit)
+    ident, valid = run_in_sim_time(lambda: _steps_record(seed, unit))
+    return fit(ramps, ident, valid)
+
+
+def fit(
+    ramps: list[tuple[Array, Array]], steps: tuple[Array, Array], valid: tuple[Array, Array] | None = None
+) -> VacuumIdentified:
+    """Eq. (6) and the hysteresis from duty ramps (up, then down), eq. (7) from ``steps``, each a (duty %,
+    position %) record per 1 ms; eq. (2) on ``valid`` steps (0 without)."""
     u_all = np.concatenate([u for u, _ in ramps])
     y_all = np.concatenate([y for _, y in ramps])
     fmap = vacuum.fit_static_map(u_all, y_all)
@@ -154,16 +165,48 @@ def identify(
     for u, y in ramps:
         top = int(np.argmax(u))  # the turn from up to down
         halves.append(vacuum.hysteresis_half_width(u[:top], y[:top], u[top:], y[top:]))
-    (u_id, y_id), (u_va, y_va) = run_in_sim_time(lambda: _steps_record(seed, unit))
+    u_id, y_id = steps
     T_wg = vacuum.fit_time_constant(u_id, y_id, TS, fmap)
+    fit_va = 0.0
+    if valid is not None:
+        u_va, y_va = valid
+        fit_va = model_fit(y_va, vacuum.simulate_eq7(u_va, TS, T_wg, fmap, float(y_va[0])))
     return VacuumIdentified(
         fmap,
         float(np.mean(halves)),
         T_wg,
         model_fit(y_all, fmap.f_wg_array(u_all)),
         model_fit(y_id, vacuum.simulate_eq7(u_id, TS, T_wg, fmap, float(y_id[0]))),
-        model_fit(y_va, vacuum.simulate_eq7(u_va, TS, T_wg, fmap, float(y_va[0]))),
+        fit_va,
     )
+
+
+def is_ramp(duty: Array) -> bool:
+    """A duty record that sweeps at least half the range up and back in small steps (<= 2 % at a time)."""
+    top = int(np.argmax(duty))
+    small = bool(np.max(np.abs(np.diff(duty)), initial=0.0) <= 2.0)
+    return small and 0 < top < duty.size - 1 and float(duty[top] - min(duty[0], duty[-1])) >= 50.0
+
+
+def identify_log(
+    path: Path | str,
+    signals: LogSignals | None = None,
+    *,
+    dbc: Path | None = None,
+    windows: list[tuple[float, float]] | None = None,
+) -> VacuumIdentified:
+    """Eq. (6)/(7) from a user's log: its segments (``windows``, or the OPEN_LOOP runs of ECU_Status) that
+    are duty ramps give the static map and the hysteresis, the first other one T_wg, a second validates."""
+    segments = log_segments(path, signals, dbc=dbc, windows=windows)
+    ramps = [seg for seg in segments if is_ramp(seg[0])]
+    steps = [seg for seg in segments if not is_ramp(seg[0])]
+    if not ramps or not steps:
+        raise ConfigError(
+            f"{path}: a vacuum identification needs a duty ramp up and down (eq. 6: small steps over at least"
+            f" half the range) and a run of duty steps (eq. 7); found {len(ramps)} ramp(s), {len(steps)} other"
+            " segment(s) (choose them with --window and --valid-window)"
+        )
+    return fit(ramps, steps[0], steps[1] if len(steps) > 1 else None)
 
 
 def main(argv: list[str] | None = None) -> int:
