@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from ecu import vacuum
+from ecu.app import EcuConfig
 from ecu.direction_aware import DirectionAwareParams
 from ecu.lambda_pi import LambdaPIParams
 from harness.cli import main
@@ -37,8 +38,7 @@ def test_design_takes_the_map_and_the_lag_or_the_play_from_the_model() -> None:
     assert da.controller == "direction-aware" and isinstance(da.controller_params, DirectionAwareParams)
     assert (da.controller_params.c1, da.controller_params.hyst_pct) == (1.23, 4.3)
     # what the model does not tell stays the base calibration's
-    base = params.ecu_default("vacuum")
-    tuned = design_vacuum(model, base.__class__(actuator="vacuum", controller_params=LambdaPIParams(lam=1.5)))
+    tuned = design_vacuum(model, EcuConfig(actuator="vacuum", controller_params=LambdaPIParams(lam=1.5)))
     assert tuned.controller_params.lam == 1.5
 
 

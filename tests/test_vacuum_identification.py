@@ -62,8 +62,8 @@ def test_identify_and_design_on_the_command_line(
     unit = str(params.shipped("vacuum-nominal.toml"))
     assert main(["identify", "--unit", unit, "-o", str(model_file), "-q"]) == 0
     assert asked == [params.load_unit(unit)[0]]
-    assert params.model_actuator(model_file) == "vacuum"
-    model = params.load_vacuum_model(model_file)
+    model = params.load_any_model(model_file)
+    assert isinstance(model, vacuum.VacuumModel)
     assert model.c1 == pytest.approx(vacuum.C1, rel=0.04) and model.fit_valid_pct > 80.0
     assert main(["design", str(model_file), "-o", str(cal_file), "--controller", "direction-aware"]) == 0
     cal = params.load_calibration(cal_file)

@@ -243,13 +243,13 @@ def _design(args: argparse.Namespace) -> int:
     from harness.nodes import params
 
     base = params.load_calibration(args.calibration) if args.calibration else None
-    if params.model_actuator(args.model) == "vacuum":
-        vm = params.load_vacuum_model(args.model)
-        cfg = design_vacuum(vm, base, args.controller)
+    model = params.load_any_model(args.model)
+    if isinstance(model, params.VacuumModel):
+        cfg = design_vacuum(model, base, args.controller)
         header = (
             f"vacuum ECU calibration designed by `wgbench design` from {args.model.name}\n"
-            f"model: f_wg = {vm.c1:.4f} * duty {vm.c2:+.3f} %, hysteresis {vm.hyst_pct:.2f} % duty, "
-            f"T_wg {vm.T_wg * 1e3:.1f} ms ({vm.source})"
+            f"model: f_wg = {model.c1:.4f} * duty {model.c2:+.3f} %, hysteresis {model.hyst_pct:.2f} % duty, "
+            f"T_wg {model.T_wg * 1e3:.1f} ms ({model.source})"
         )
         params.dump_calibration(cfg, args.output, header=header)
         print(f"controller {cfg.controller or 'lambda-pi'}: {cfg.controller_params}")
@@ -257,7 +257,6 @@ def _design(args: argparse.Namespace) -> int:
         return 0
     if args.controller is not None:
         raise ConfigError(f"{args.model}: an electric model; --controller is for vacuum models")
-    model = params.load_model(args.model)
     cfg = design(model, base)
     header = (
         f"ECU calibration designed by `wgbench design` from {args.model.name}\n"

@@ -93,8 +93,7 @@ def design_vacuum(model: VacuumModel, base: EcuConfig | None = None, controller:
     to what the identification resolves (c1 to 0.01, c2 to 0.1 %, hysteresis to 0.1 % duty, T_wg to
     1 ms), so re-identifying the same unit gives the same calibration.
     """
-    base = base or EcuConfig(actuator="vacuum")
-    if base.actuator != "vacuum":
+    if base is None or base.actuator != "vacuum":
         base = EcuConfig(actuator="vacuum")
     name = controller or base.controller or DEFAULT_CONTROLLER["vacuum"]
     c1, c2 = round(model.c1, 2), round(model.c2, 1)

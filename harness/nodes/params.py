@@ -62,12 +62,12 @@ __all__ = [
     "dump_calibration",
     "dump_model",
     "dump_unit",
+    "load_any_model",
     "load_calibration",
     "load_model",
     "load_spread",
     "load_unit",
     "load_vacuum_model",
-    "model_actuator",
     "shipped",
 ]
 
@@ -257,9 +257,12 @@ def load_vacuum_model(path: Path | str) -> VacuumModel:
     return reader.build(VacuumModel, data["vacuum_model"], "vacuum_model.")
 
 
-def model_actuator(path: Path | str) -> str:
-    """Which actuator a model file describes: "vacuum" for a ``[vacuum_model]``, else "electric"."""
-    return "vacuum" if "vacuum_model" in _read(path)[1] else "electric"
+def load_any_model(path: Path | str) -> Model | VacuumModel:
+    """The model a model file holds, read once: a :class:`VacuumModel` for a ``[vacuum_model]``, else eq. (1)."""
+    reader, data = _read(path)
+    if "vacuum_model" in data and "model" not in data:
+        return reader.build(VacuumModel, data["vacuum_model"], "vacuum_model.")
+    return reader.build(Model, data.get("model", {}), "model.")
 
 
 # --- writing ----------------------------------------------------------------------------
