@@ -31,8 +31,9 @@ import cantools.database
 from cantools.database.can import Message
 
 from dbc import fastpack
-from dbc.e2e import E2EStatus, SequenceCheck, counter_of, e2e_crc, protect
+from dbc.e2e import E2EStatus, SequenceCheck, counter_of, e2e_crc, e2e_crc_bytes, protect
 from dbc.errors import CodecError, EncodeError, UnknownMessageError
+from dbc.fastmath import NATIVE
 from dbc.fastpack import FastPacker
 from dbc.secoc import SecOc
 
@@ -54,6 +55,13 @@ class Decoded(NamedTuple):
 
 
 _EMPTY: Mapping[str, float] = {}
+_new_tuple = tuple.__new__
+
+
+def make_decoded(name: str | None, signals: Mapping[str, float], status: E2EStatus, counter: int, lost: int) -> Decoded:
+    """``Decoded(name, signals, status, counter, lost)``, without the class's Python ``__new__`` (half the
+    cost of a frame's decode, compiled): the same tuple."""
+    return _new_tuple(Decoded, (name, signals, status, counter, lost, b""))
 
 
 @dataclass(frozen=True)
@@ -181,9 +189,8 @@ class Codec:
         """:meth:`encode` without its final copy: the payload is a new bytearray that the caller owns."""
         spec = self.specs.get(name) or self.spec(name)
         if spec.packer is not None:
-            payload = spec.packer.encode(values, counter)
-        else:
-            payload = self._encode_reference(spec, values, counter)
+            return spec.frame_id, spec.packer.encode_e2e(values, counter, spec.data_id)
+        payload = self._encode_reference(spec, values, counter)
         protect(spec.data_id, payload, counter)
         return spec.frame_id, payload
 
@@ -309,16 +316,24 @@ class Receiver:
             if decoded.status is not E2EStatus.OK:
                 return decoded
             signals = decoded.signals
+            counter = data[1] & 0x0F
         else:
             if len(data) != spec.length:
                 return Decoded(spec.name, _EMPTY, E2EStatus.WRONG_LENGTH)
-            if e2e_crc(spec.data_id, data) != data[0]:
-                return Decoded(spec.name, _EMPTY, E2EStatus.WRONG_CRC)
-            unpacked = spec.packer.decode(data)
+            if NATIVE:  # compiled: one bytes, whose bytes the CRC and the unpacking read as machine integers
+                pdu = data if type(data) is bytes else bytes(data)
+                if e2e_crc_bytes(spec.data_id, pdu) != pdu[0]:
+                    return Decoded(spec.name, _EMPTY, E2EStatus.WRONG_CRC)
+                unpacked = spec.packer.decode_bytes(pdu)
+                counter = pdu[1] & 0x0F
+            else:
+                if e2e_crc(spec.data_id, data) != data[0]:
+                    return Decoded(spec.name, _EMPTY, E2EStatus.WRONG_CRC)
+                unpacked = spec.packer.decode_word(data)
+                counter = data[1] & 0x0F
             if unpacked is None:
-                return Decoded(spec.name, _EMPTY, E2EStatus.OUT_OF_RANGE, data[1] & 0x0F)
+                return Decoded(spec.name, _EMPTY, E2EStatus.OUT_OF_RANGE, counter)
             signals = unpacked
-        counter = data[1] & 0x0F
         event_t = self._event_t
         if event_t and frame_id in event_t:
             now = self.now
@@ -327,11 +342,11 @@ class Receiver:
             status, lost = seq.check(counter)
             if status is E2EStatus.OK:
                 event_t[frame_id] = now
-                return Decoded(spec.name, signals, status, counter, lost)
+                return make_decoded(spec.name, signals, status, counter, lost)
             return Decoded(spec.name, _EMPTY, status, counter)
         status, lost = seq.check(counter)
         if status is E2EStatus.OK:
-            return Decoded(spec.name, signals, status, counter, lost)
+            return make_decoded(spec.name, signals, status, counter, lost)
         return Decoded(spec.name, _EMPTY, status, counter)
 
 

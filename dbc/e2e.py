@@ -39,7 +39,7 @@ def _make_table() -> tuple[int, ...]:
     return tuple(calc.checksum(bytes([i])) for i in range(256))
 
 
-_TABLE = _make_table()
+CRC_TABLE: tuple[int, ...] = _make_table()
 CRC_INIT = crc.Crc8.SAEJ1850.value.init_value
 CRC_XOR = crc.Crc8.SAEJ1850.value.final_xor_value
 
@@ -47,7 +47,7 @@ CRC_XOR = crc.Crc8.SAEJ1850.value.final_xor_value
 def crc8_j1850(data: bytes | bytearray, init: int = CRC_INIT) -> int:
     """CRC-8 SAE J1850 of ``data`` (check value of b"123456789" is 0x4B)."""
     value = init
-    table = _TABLE
+    table = CRC_TABLE
     for byte in data:
         value = table[value ^ byte]
     return value ^ CRC_XOR
@@ -55,11 +55,21 @@ def crc8_j1850(data: bytes | bytearray, init: int = CRC_INIT) -> int:
 
 def e2e_crc(data_id: int, payload: bytes | bytearray) -> int:
     """The E2E CRC of a frame: over the Data ID and payload bytes 1..n-1."""
-    table = _TABLE
+    table = CRC_TABLE
     value = table[CRC_INIT ^ (data_id & 0xFF)]
     value = table[value ^ ((data_id >> 8) & 0xFF)]
     for byte in payload[1:]:
         value = table[value ^ byte]
+    return value ^ CRC_XOR
+
+
+def e2e_crc_bytes(data_id: int, payload: bytes) -> int:
+    """:func:`e2e_crc` of a ``bytes`` (compiled, its bytes are read as machine integers)."""
+    table = CRC_TABLE
+    value = table[CRC_INIT ^ (data_id & 0xFF)]
+    value = table[value ^ ((data_id >> 8) & 0xFF)]
+    for i in range(1, len(payload)):
+        value = table[value ^ payload[i]]
     return value ^ CRC_XOR
 
 

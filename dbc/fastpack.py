@@ -12,6 +12,12 @@ Python, compiled with the other hot-path modules by ``tools/build_native.py``.
 A decode range check that no raw value of the field can fail (a 1-bit flag,
 a full-range scaled field) is left out.  The tests encode and decode every
 message with both paths and require identical bytes, values and rejections.
+
+Compiled (:data:`NATIVE`), the frame is packed in two 32-bit halves and
+unpacked byte by byte, so that every operation stays on machine integers (a
+64-bit frame as one integer is a heap object in compiled code as in Python),
+and ``round`` is :func:`dbc.fastmath.round_half_even`; interpreted, the one integer and
+the builtin are the faster.  The tests compare both ways on every message.
 """
 
 from __future__ import annotations
@@ -21,7 +27,9 @@ from typing import Any, Final, final
 
 from cantools.database.can import Message
 
+from dbc.e2e import CRC_INIT, CRC_TABLE, CRC_XOR, protect
 from dbc.errors import EncodeError
+from dbc.fastmath import NATIVE, round_half_even
 
 TOLERANCE: Final = 1e-9  # the limits' tolerance, so that the extreme raw step (65535 * 0.0001) passes
 
@@ -83,6 +91,10 @@ class Field:
         self.span = 1 << length
         self.low_tol = low - TOLERANCE
         self.high_tol = high + TOLERANCE
+        # where it lies in the payload: first byte, the shift within it, and the bytes it spans
+        self.byte = start >> 3
+        self.shift = start & 7
+        self.nbytes = (self.shift + length + 7) >> 3
 
 
 def fields_of(message: Message) -> tuple[Field, ...]:
@@ -117,6 +129,8 @@ class FastPacker:
         self.fields: tuple[Field, ...] = fields_of(message)
         self.app: tuple[Field, ...] = tuple(f for f in self.fields if f.name not in (crc, counter))
         self.app_names: frozenset[str] = frozenset(f.name for f in self.app)
+        # every signal's name, in order: a decode copies it (a dict of its size, built without resizing)
+        self._names: dict[str, Any] = dict.fromkeys(f.name for f in self.fields)
         self.counter_start = 0
         self.counter_mask = 0  # no counter signal: nothing of the counter goes in
         for f in self.fields:
@@ -130,33 +144,114 @@ class FastPacker:
         order, that is missing or outside its limits (also NaN), then for
         unknown signals.
         """
-        word = 0
+        lo, hi = self._pack(values, counter)
+        return self._payload(lo, hi)
+
+    def encode_e2e(self, values: Mapping[str, Any], counter: int, data_id: int) -> bytearray:
+        """:meth:`encode` protected as :func:`dbc.e2e.protect` does it (the counter in bits 8..11, the CRC
+        of ``data_id`` and bytes 1.. in byte 0), computed on the packed integers."""
+        lo, hi = self._pack(values, counter)
+        if self.length < 2:  # no room for the counter: as protect() has it
+            payload = self._payload(lo, hi)
+            protect(data_id, payload, counter)
+            return payload
+        lo = (lo & 0xFFFFF0FF) | (counter & 0x0F) << 8
+        table = CRC_TABLE
+        crc = table[CRC_INIT ^ (data_id & 0xFF)]
+        crc = table[crc ^ ((data_id >> 8) & 0xFF)]
+        for i in range(1, self.length):
+            byte = (lo >> (8 * i)) & 0xFF if i < 4 else (hi >> (8 * (i - 4))) & 0xFF
+            crc = table[crc ^ byte]
+        return self._payload((lo & 0xFFFFFF00) | (crc ^ CRC_XOR), hi)
+
+    def _payload(self, lo: int, hi: int) -> bytearray:
+        if self.length <= 4:
+            return bytearray(lo.to_bytes(self.length, "little"))
+        return bytearray(lo.to_bytes(4, "little") + hi.to_bytes(self.length - 4, "little"))
+
+    def _pack(self, values: Mapping[str, Any], counter: int) -> tuple[int, int]:
+        """Bits 0..31 and 32..63 of the payload (CRC zero); the errors of :meth:`encode`."""
+        lo = 0
+        hi = 0
+        plain: dict[str, Any] | None = values if type(values) is dict else None  # compiled: a dict's own lookup
         for f in self.app:
             try:
-                v = values[f.name]
+                v = plain[f.name] if plain is not None else values[f.name]
             except KeyError as err:
                 raise EncodeError(f"{self.name}: missing signal {err.args[0]!r}") from None
-            if type(v) is float:  # the common case, in native floats when compiled
-                x: float = v
-                if not f.low_tol <= x <= f.high_tol:
-                    raise EncodeError(f"{self.name}.{f.name}: {v!r} outside [{f.low}, {f.high}]")
-                raw = round(x) if f.identity else round((x - f.offset) / f.scale)
+            raw = self._raw(f, v) & f.mask
+            start = f.start
+            if start >= 32:
+                hi |= raw << (start - 32)
             else:
-                if not f.low_tol <= v <= f.high_tol:
-                    raise EncodeError(f"{self.name}.{f.name}: {v!r} outside [{f.low}, {f.high}]")
-                raw = (v if type(v) is int else round(v)) if f.identity else round((v - f.offset) / f.scale)
-            word |= (raw & f.mask) << f.start
+                lo |= raw << start
+                if start + f.length > 32:
+                    hi |= raw >> (32 - start)
         if len(values) != len(self.app):
             raise EncodeError(f"{self.name}: unknown signals {sorted(set(values) - self.app_names)}")
-        word |= (counter & self.counter_mask) << self.counter_start
-        return bytearray(word.to_bytes(self.length, "little"))
+        return (lo | (counter & self.counter_mask) << self.counter_start) & 0xFFFFFFFF, hi
+
+    def _raw(self, f: Field, v: Any) -> int:
+        """The raw integer of value ``v`` of field ``f``; EncodeError outside its limits (also NaN)."""
+        if type(v) is float:  # the common case, in native floats when compiled
+            x: float = v
+            if not f.low_tol <= x <= f.high_tol:
+                raise EncodeError(f"{self.name}.{f.name}: {v!r} outside [{f.low}, {f.high}]")
+            y = x if f.identity else (x - f.offset) / f.scale
+            return round_half_even(y) if NATIVE else round(y)
+        if type(v) is int:
+            i: int = v
+            if not f.low_tol <= i <= f.high_tol:
+                raise EncodeError(f"{self.name}.{f.name}: {v!r} outside [{f.low}, {f.high}]")
+            if f.identity:
+                return i
+            y = (i - f.offset) / f.scale
+            return round_half_even(y) if NATIVE else round(y)
+        if not f.low_tol <= v <= f.high_tol:
+            raise EncodeError(f"{self.name}.{f.name}: {v!r} outside [{f.low}, {f.high}]")
+        return (v if type(v) is int else round(v)) if f.identity else round((v - f.offset) / f.scale)
 
     def decode(self, data: bytes | bytearray) -> dict[str, float] | None:
         """Every signal's value (the CRC and counter included); None if one is outside its limits."""
+        if NATIVE:  # compiled byte reads need a bytes (a bytearray's are a Python call each)
+            return self.decode_bytes(data if type(data) is bytes else bytes(data))
+        return self.decode_word(data)
+
+    def decode_word(self, data: bytes | bytearray) -> dict[str, float] | None:
+        """:meth:`decode` with the payload as one integer (the faster interpreted)."""
         word = int.from_bytes(data, "little")
-        out: dict[str, Any] = {}
+        out: dict[str, Any] = self._names.copy()
         for f in self.fields:
             r = (word >> f.start) & f.mask
+            if f.signed and r >> f.sign_bit:
+                r -= f.span
+            if f.identity or f.ints:
+                if not f.identity:
+                    r = r * f.int_scale + f.int_offset
+                if f.check and not f.low_tol <= r <= f.high_tol:
+                    return None
+                out[f.name] = r
+            else:
+                v = r * f.scale + f.offset
+                if f.check and not f.low_tol <= v <= f.high_tol:
+                    return None
+                out[f.name] = v
+        return out
+
+    def decode_bytes(self, data: bytes) -> dict[str, float] | None:
+        """:meth:`decode` of a ``bytes`` byte by byte (the faster compiled: machine integers only)."""
+        out: dict[str, Any] = self._names.copy()
+        for f in self.fields:
+            i = f.byte
+            r = data[i]
+            n = f.nbytes
+            s = 8
+            while n > 1:
+                i += 1
+                r |= data[i] << s
+                s += 8
+                n -= 1
+            r = (r >> f.shift) & f.mask
             if f.signed and r >> f.sign_bit:
                 r -= f.span
             if f.identity or f.ints:

@@ -11,6 +11,7 @@ import random
 from dataclasses import dataclass
 
 from dbc.errors import ConfigError
+from dbc.fastmath import NATIVE, gauss, round_half_even
 
 
 @dataclass(frozen=True)
@@ -52,13 +53,15 @@ class PositionSensor:
 
     def quantise(self, voltage_v: float) -> float:
         """What the ADC reports for an analogue ``voltage_v``."""
-        code = round(voltage_v / self._lsb)
+        x = voltage_v / self._lsb
+        code = round_half_even(x) if NATIVE else round(x)
         code = min(max(code, 0), self._full)
         return code * self._lsb
 
     def analog(self, position_pct: float) -> float:
         """The noisy analogue voltage at ``position_pct``, before the ADC."""
-        return g(position_pct, self.p) + self.rng.gauss(0.0, self.p.noise_v)
+        noise = gauss(self.rng, 0.0, self.p.noise_v) if NATIVE else self.rng.gauss(0.0, self.p.noise_v)
+        return g(position_pct, self.p) + noise
 
     def read(self, position_pct: float) -> float:
         """One noisy, quantised sample of the sensor voltage at ``position_pct``."""

@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 # pure, clock-free modules of the 1 kHz / 10 kHz paths; one mypyc group
 MODULES: tuple[str, ...] = (
     "dbc.e2e",
+    "dbc.fastmath",
     "dbc.fastpack",
     "dbc.codec",
     "dbc.rxstats",
