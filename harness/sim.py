@@ -153,7 +153,7 @@ class SimBench:
         self.ecu = wiring.ecu_step(codec, self.ecu_config)
         self.vehicle = wiring.vehicle_step(codec, authenticated=self.key is not None)
         self.vehicle.set_engine(*self._engine0)
-        taps = {"vehicle": self.recorder.on_frame}  # a port's tap sees only frames its drain checked
+        taps = {"vehicle": self.recorder.tap}  # a port's tap sees only frames its drain checked
         self.nodes = {
             step.name: wiring.node_for(
                 step, clock, self._bus(channel), codec, realtime=False, tap=taps.get(step.name), key=self.key

@@ -55,3 +55,70 @@ def test_scenario_on_virtual_and_wgsim_gives_the_same_frames() -> None:
     ref = run_scenario("fig14", seed=3, interface="virtual").trace.frames
     assert len(fast) > 3000
     assert fast == ref
+
+
+def _drain_both(limit: int, filters: list[dict[str, int]] | None) -> list[tuple[object, ...]]:
+    """The same frames drained from a wgsim bus through its batch read and through recv."""
+    from dbc import Receiver, default_codec
+    from dbc.rxstats import RxStats
+    from harness.analysis.recording import Recorder
+    from harness.buses.frames import KeepFrames
+    from harness.runtime.rx import drain
+
+    codec = default_codec()
+    feedback = codec.frame_id("WG_Feedback")
+    values = {
+        "Feedback_OverTemp": 0,
+        "Feedback_MotorFault": 0,
+        "Feedback_CommandTimeout": 0,
+        "Feedback_SupplyLow": 0,
+        "Feedback_SensorVoltage": 2.5,
+        "Feedback_MotorCurrent": 1.0,
+        "Feedback_Temperature": 40.0,
+    }
+    results = []
+    for batch in (True, False):
+        channel = f"take-{batch}-{limit}-{filters is not None}"
+        tx = can.Bus(interface="wgsim", channel=channel, preserve_timestamps=True)
+        rx = can.Bus(interface="wgsim", channel=channel, preserve_timestamps=True, can_filters=filters)
+        try:
+            for i in range(40):
+                fid, data = codec.encode("WG_Feedback", values, (i * 5) % 16)  # jumps: counted sequence errors
+                tx.send(
+                    can.Message(arbitration_id=fid if i % 4 else 0x7E5, data=data, is_extended_id=False, timestamp=i)
+                )
+                if i % 7 == 0:
+                    tx.send(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False, timestamp=i))
+            stats, kept, plain = RxStats(), KeepFrames([]), Recorder(keep=True)
+            stats.counters("WG_Feedback")  # as a port sets up its receive set
+            take = rx.take_received if batch else None
+            rounds = []
+            for tap in (kept, plain.on_frame):  # the compiled keeper on the first poll, the recorder's own after
+                got = drain(
+                    rx,
+                    Receiver(codec, ("WG_Feedback",)),
+                    frozenset(),
+                    codec.known_ids,
+                    stats,
+                    {},
+                    tap,
+                    limit,
+                    None,
+                    take,
+                )
+                rounds.append([(d.name, d.counter, d.lost, dict(d.signals)) for d in got])
+            counts = stats.summary() | {"overflow": {"dropped": stats.dropped_overflow}}
+            results.append((rounds, counts, kept.frames, plain.frames))
+            assert kept.frames and (limit < 10 or feedback in {f[1] for f in kept.frames})
+        finally:
+            tx.shutdown()
+            rx.shutdown()
+    return results
+
+
+@pytest.mark.parametrize("limit", [1, 7, 13, 256])
+@pytest.mark.parametrize("filtered", [False, True])
+def test_a_ports_batch_read_of_wgsim_gives_what_its_recv_gives(limit: int, filtered: bool) -> None:
+    filters = [{"can_id": 0x100, "can_mask": 0x700}] if filtered else None  # 0x1xx only: not 0x7E5
+    through_take, through_recv = _drain_both(limit, filters)
+    assert through_take == through_recv

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import time
+from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
 
@@ -24,7 +25,7 @@ import can
 from can.io.sqlite import SqliteWriter
 
 from dbc.errors import ConfigError
-from harness.buses.frames import received_copy, well_typed
+from harness.buses.frames import KeepFrames, received_copy, well_typed
 from harness.buses.logformats import mf4_ready
 
 
@@ -85,6 +86,13 @@ class Recorder:
                 raise ConfigError(f"cannot record to {self.path}: {err}") from err
             except OSError as err:
                 raise ConfigError(f"cannot record to {self.path}: {err.strerror}") from err
+
+    @property
+    def tap(self) -> Callable[[can.Message], None]:
+        """:meth:`on_frame`, or, when nothing is written to a file, its compiled equivalent (a bus port's tap)."""
+        if self._writer is None and self.error is None and self.keep:
+            return KeepFrames(self.frames)
+        return self.on_frame
 
     def on_message(self, msg: can.Message) -> None:
         """Record one frame (received or sent); an ill-typed message is counted, not recorded."""

@@ -12,8 +12,9 @@ reader -- sees no difference.
 from __future__ import annotations
 
 import math
+from collections import deque
 from copy import deepcopy as _deepcopy
-from typing import Any, cast
+from typing import Any, cast, final
 
 import can
 
@@ -173,3 +174,33 @@ def deliver(msg: can.Message, channel: Any, timestamp: Any, peers: list[Any], se
         copy.data = bytearray(data) if plain else _deepcopy(data)
         copy.dlc = dlc
         peer._queue.append(copy)
+
+
+@final
+class KeepFrames:
+    """A bus port's tap that keeps ``(timestamp, id, data)`` of every frame in :attr:`frames`: what
+    :meth:`harness.analysis.recording.Recorder.on_frame` keeps when it writes no file, compiled.
+
+    The fields are read untyped and kept as they are (a drain checked the ID and the data; the
+    timestamp is the sender's, whatever it put there).
+    """
+
+    def __init__(self, frames: list[tuple[float, int, bytes]]) -> None:
+        self.frames = frames
+
+    def __call__(self, msg: can.Message) -> None:
+        src: Any = msg
+        self.frames.append((src.timestamp, src.arbitration_id, bytes(src.data)))
+
+
+def take(queue: deque[Any], bus: Any, limit: int) -> list[Any]:
+    """Up to ``limit`` messages off ``queue`` that pass ``bus``'s filters, in order (``wgsim``'s
+    :meth:`~harness.buses.simbus.SimBus.take_received`): what ``limit`` calls of its ``recv`` return
+    but the ``None`` of an empty queue; a message the filters refuse is dropped, as ``recv`` drops it."""
+    out: list[Any] = []
+    filters: object = bus._filters
+    while queue and len(out) < limit:
+        msg = queue.popleft()
+        if filters is None or bus._matches_filters(msg):
+            out.append(msg)
+    return out

@@ -29,7 +29,7 @@ from typing import Any, ClassVar
 
 import can
 
-from harness.buses.frames import deliver
+from harness.buses.frames import deliver, take
 
 
 class SimBus(can.BusABC):
@@ -71,6 +71,11 @@ class SimBus(can.BusABC):
             if self._filters is None or self._matches_filters(msg):
                 return msg
         return None
+
+    def take_received(self, limit: int) -> list[can.Message]:
+        """What up to ``limit`` calls of :meth:`recv` would return, without the ``None``: the messages
+        waiting that pass the filters, at most ``limit`` (a bus port's poll reads them in one call)."""
+        return take(self._queue, self, limit)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if self._queue:

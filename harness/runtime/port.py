@@ -70,6 +70,8 @@ class BusPort:
         self._sent: dict[tuple[int, bytes], None] | None = None if getattr(bus, "echo_free", False) else {}
         if type(bus).__name__ == "VirtualBus":
             self._sent = None
+        # a bus that hands over what waits in one call (wgsim): one call per poll, not one per frame
+        self._take: Callable[[int], list[can.Message]] | None = getattr(bus, "take_received", None)
 
     def poll(self, now: float | None = None) -> list[Decoded]:
         """Every usable frame waiting on the bus, in arrival order (non-blocking); ``now`` the bench time.
@@ -100,6 +102,7 @@ class BusPort:
             self.tap,
             self.max_rx_per_poll,
             self._sent,
+            self._take,
         )
 
     def discard_backlog(self, limit: int = 100_000) -> int:

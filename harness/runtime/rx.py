@@ -37,6 +37,7 @@ def drain(
     tap: Callable[[can.Message], None] | None,
     max_frames: int,
     sent: dict[tuple[int, bytes], None] | None = None,
+    take: Callable[[int], list[can.Message]] | None = None,
 ) -> list[Decoded]:
     """Up to ``max_frames`` frames off ``bus``: the decoded ones whose E2E status is OK, in arrival order.
 
@@ -57,6 +58,10 @@ def drain(
     Whatever the bus hands over, this never raises: the fields are read
     untyped and checked before use (compiled, a typed read of an ill-typed
     field would raise ``TypeError``).
+
+    ``take`` (a bus's batch read, as ``wgsim``'s ``take_received``): called once with ``max_frames``,
+    it returns what that many calls of ``recv`` would, without the final ``None``; the frames and
+    every count are the same as through ``recv``.
     """
     out: list[Decoded] = []
     recv = bus.recv
@@ -64,14 +69,23 @@ def drain(
     wanted = receiver.frame_ids
     counters = stats.per_message
     ok = E2EStatus.OK
+    batch = take(max_frames) if take is not None else None
+    taken = 0
     for _ in range(max_frames):
-        try:
-            msg = recv(0.0)
-        except can.CanError:
-            stats.malformed += 1
-            continue
-        if msg is None:
-            return out
+        if batch is not None:
+            if taken == len(batch):
+                return out
+            msg = batch[taken]
+            taken += 1
+        else:
+            try:
+                got = recv(0.0)
+            except can.CanError:
+                stats.malformed += 1
+                continue
+            if got is None:
+                return out
+            msg = got
         # read untyped (see above), and checked
         fid_obj: object = getattr(msg, "arbitration_id")  # noqa: B009
         data: object = getattr(msg, "data")  # noqa: B009
