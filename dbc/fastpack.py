@@ -151,10 +151,16 @@ class FastPacker:
         """:meth:`encode` protected as :func:`dbc.e2e.protect` does it (the counter in bits 8..11, the CRC
         of ``data_id`` and bytes 1.. in byte 0), computed on the packed integers."""
         lo, hi = self._pack(values, counter)
-        if self.length < 2:  # no room for the counter: as protect() has it
+        if not NATIVE or self.length < 2:  # interpreted, protect() is the faster (and it has the short frames)
             payload = self._payload(lo, hi)
             protect(data_id, payload, counter)
             return payload
+        return self.protect_packed(lo, hi, counter, data_id)
+
+    def protect_packed(self, lo: int, hi: int, counter: int, data_id: int) -> bytearray:
+        """The payload of packed bits ``lo`` (0..31) and ``hi`` (32..63) with what :func:`dbc.e2e.protect`
+        writes into it (``counter`` in bits 8..11, the CRC of ``data_id`` and bytes 1.. in byte 0),
+        computed on the integers; for a payload of 2 bytes or more."""
         lo = (lo & 0xFFFFF0FF) | (counter & 0x0F) << 8
         table = CRC_TABLE
         crc = table[CRC_INIT ^ (data_id & 0xFF)]
@@ -179,7 +185,27 @@ class FastPacker:
                 v = plain[f.name] if plain is not None else values[f.name]
             except KeyError as err:
                 raise EncodeError(f"{self.name}: missing signal {err.args[0]!r}") from None
-            raw = self._raw(f, v) & f.mask
+            # the raw integer (written out here: a call per signal is a fifth of an interpreted encode)
+            if type(v) is float:  # the common case, in native floats when compiled
+                x: float = v
+                if not f.low_tol <= x <= f.high_tol:
+                    raise EncodeError(f"{self.name}.{f.name}: {v!r} outside [{f.low}, {f.high}]")
+                y = x if f.identity else (x - f.offset) / f.scale
+                raw = round_half_even(y) if NATIVE else round(y)
+            elif type(v) is int:
+                i: int = v
+                if not f.low_tol <= i <= f.high_tol:
+                    raise EncodeError(f"{self.name}.{f.name}: {v!r} outside [{f.low}, {f.high}]")
+                if f.identity:
+                    raw = i
+                else:
+                    y = (i - f.offset) / f.scale
+                    raw = round_half_even(y) if NATIVE else round(y)
+            else:
+                if not f.low_tol <= v <= f.high_tol:
+                    raise EncodeError(f"{self.name}.{f.name}: {v!r} outside [{f.low}, {f.high}]")
+                raw = (v if type(v) is int else round(v)) if f.identity else round((v - f.offset) / f.scale)
+            raw &= f.mask
             start = f.start
             if start >= 32:
                 hi |= raw << (start - 32)
@@ -190,26 +216,6 @@ class FastPacker:
         if len(values) != len(self.app):
             raise EncodeError(f"{self.name}: unknown signals {sorted(set(values) - self.app_names)}")
         return (lo | (counter & self.counter_mask) << self.counter_start) & 0xFFFFFFFF, hi
-
-    def _raw(self, f: Field, v: Any) -> int:
-        """The raw integer of value ``v`` of field ``f``; EncodeError outside its limits (also NaN)."""
-        if type(v) is float:  # the common case, in native floats when compiled
-            x: float = v
-            if not f.low_tol <= x <= f.high_tol:
-                raise EncodeError(f"{self.name}.{f.name}: {v!r} outside [{f.low}, {f.high}]")
-            y = x if f.identity else (x - f.offset) / f.scale
-            return round_half_even(y) if NATIVE else round(y)
-        if type(v) is int:
-            i: int = v
-            if not f.low_tol <= i <= f.high_tol:
-                raise EncodeError(f"{self.name}.{f.name}: {v!r} outside [{f.low}, {f.high}]")
-            if f.identity:
-                return i
-            y = (i - f.offset) / f.scale
-            return round_half_even(y) if NATIVE else round(y)
-        if not f.low_tol <= v <= f.high_tol:
-            raise EncodeError(f"{self.name}.{f.name}: {v!r} outside [{f.low}, {f.high}]")
-        return (v if type(v) is int else round(v)) if f.identity else round((v - f.offset) / f.scale)
 
     def decode(self, data: bytes | bytearray) -> dict[str, float] | None:
         """Every signal's value (the CRC and counter included); None if one is outside its limits."""

@@ -314,3 +314,26 @@ def test_a_repeated_or_jumping_counter_loses_no_frames() -> None:
     assert seq.check(5) == (E2EStatus.REPEATED, 0)
     assert seq.check(12) == (E2EStatus.WRONG_SEQUENCE, 0)
     assert seq.check(15) == (E2EStatus.OK, 2)
+
+
+@given(st.sampled_from(NAMES), st.binary(min_size=8, max_size=8), st.integers(0, 15))
+@settings(max_examples=400, deadline=None)
+def test_the_compiled_and_the_interpreted_ways_of_the_fast_codec_agree(name: str, raw: bytes, counter: int) -> None:
+    # each way runs in one mode only (dbc.fastmath.NATIVE): here both are called directly, in either mode
+    from dbc.e2e import e2e_crc_bytes
+
+    spec = CODEC.spec(name)
+    packer = spec.packer
+    assert packer is not None
+    payload = bytearray(raw[: spec.length])
+    assert packer.decode_bytes(bytes(payload)) == packer.decode_word(payload)
+    assert e2e_crc_bytes(spec.data_id, bytes(payload)) == e2e_crc(spec.data_id, payload)
+    values = packer.decode_word(payload)
+    if values is None or spec.length < 2:
+        return
+    app = {k: v for k, v in values.items() if k not in (spec.crc_signal, spec.counter_signal)}
+    lo, hi = packer._pack(app, counter)
+    reference = packer.encode(app, counter)
+    protect(spec.data_id, reference, counter)
+    assert packer.protect_packed(lo, hi, counter, spec.data_id) == reference
+    assert packer.encode_e2e(app, counter, spec.data_id) == reference
