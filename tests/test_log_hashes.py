@@ -91,46 +91,69 @@ def wire_lines() -> str:
     return "\n".join(lines)
 
 
-def record_logs(out: Path, filtered: dict[str, str] | None = None) -> dict[str, str]:
-    """Run every scenario and fault case of the set into ``out``; their SHA-256 by log name.
+SHARDS = 3  # the runs are split in this many tests per mode, so that the test workers share them
 
-    ``filtered`` gets the SHA-256 of each log without its ECU_RxStats frames."""
+
+def runs() -> list[tuple[str, str, int, bool]]:
+    """Every run of the set, in order: (log name, scenario or fault case, seed, built-in parameters)."""
+    from harness.experiments.faultmatrix import CASES
+
+    out = [(f"{name}-s{seed}.log", name, seed, True) for seed in SEEDS for name in SCENARIOS]
+    out += [(f"{name}-s{seed}-shipped.log", name, seed, False) for name, seed in EXTRA]
+    out += [(f"fault{i:02d}-s1.log", f"fault:{i}", 1, True) for i in range(len(CASES))]
+    return out
+
+
+def shard_logs(shard: int) -> list[str]:
+    """The log names of shard ``shard`` (of :data:`SHARDS`): every third run; the wire text with shard 0."""
+    names = [name for j, (name, *_) in enumerate(runs()) if j % SHARDS == shard]
+    return names + ([WIRE] if shard == 0 else [])
+
+
+def record_logs(out: Path, filtered: dict[str, str] | None = None, shard: int | None = None) -> dict[str, str]:
+    """Run every scenario and fault case of the set (of shard ``shard`` only, when given) into ``out``;
+    their SHA-256 by log name.
+
+    ``filtered`` gets the SHA-256 of each log of the built-in parameters without its ECU_RxStats frames."""
     from ecu.app import EcuConfig
     from harness.experiments.faultmatrix import CASES, run_case
     from harness.experiments.scenarios import run_scenario
 
     builtin = EcuConfig()  # the ECU's built-in parameters, as the logs before the redesign
     hashes = {}
-    for seed in SEEDS:
-        for name in SCENARIOS:
-            path = out / f"{name}-s{seed}.log"
-            run_scenario(name, seed=seed, record=path, ecu_config=builtin)
-            hashes[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
-            if filtered is not None:
-                filtered[path.name] = without_rxstats(path.read_bytes())
-    for name, seed in EXTRA:
-        path = out / f"{name}-s{seed}-shipped.log"
-        run_scenario(name, seed=seed, record=path)
-        hashes[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
-    for i, case in enumerate(CASES):
-        path = out / f"fault{i:02d}-s1.log"
-        run_case(case, seed=1, record=path, ecu_config=builtin)
-        hashes[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
-        if filtered is not None:
-            filtered[path.name] = without_rxstats(path.read_bytes())
+    for j, (log, what, seed, own) in enumerate(runs()):
+        if shard is not None and j % SHARDS != shard:
+            continue
+        path = out / log
+        if what.startswith("fault:"):
+            run_case(CASES[int(what[6:])], seed=seed, record=path, ecu_config=builtin)
+        else:
+            run_scenario(what, seed=seed, record=path, **({"ecu_config": builtin} if own else {}))
+        hashes[log] = hashlib.sha256(path.read_bytes()).hexdigest()
+        if filtered is not None and own:
+            filtered[log] = without_rxstats(path.read_bytes())
     for path in out.glob("*.log"):
         assert path.stat().st_size > 10_000, path.name  # every run recorded a log worth comparing
-    hashes[WIRE] = hashlib.sha256(wire_lines().encode()).hexdigest()
+    if shard is None or shard == 0:
+        hashes[WIRE] = hashlib.sha256(wire_lines().encode()).hexdigest()
     return hashes
 
 
+def test_the_shards_are_the_whole_set() -> None:
+    names = [n for k in range(SHARDS) for n in shard_logs(k)]
+    assert sorted(names) == sorted(json.loads(DATA.read_text()))  # each log once
+    before = json.loads(BEFORE_REDESIGN.read_text())
+    assert set(before) <= set(names) and len(before) >= 26  # every log of then but fault08
+
+
+@pytest.mark.parametrize("shard", range(SHARDS))
 @pytest.mark.parametrize("pure", [True, False], ids=["pure", "compiled"])
-def test_logs_are_byte_identical_to_the_recorded_ones(pure: bool, tmp_path: Path) -> None:
+def test_logs_are_byte_identical_to_the_recorded_ones(pure: bool, shard: int, tmp_path: Path) -> None:
     env = {k: v for k, v in os.environ.items() if k != "WGBENCH_PURE"}
     if pure:
         env["WGBENCH_PURE"] = "1"
     proc = subprocess.run(
-        [sys.executable, __file__, "--print", str(tmp_path)],
+        [sys.executable, __file__, "--print", str(tmp_path), str(shard)],
         env=env,
         capture_output=True,
         text=True,
@@ -149,17 +172,17 @@ def test_logs_are_byte_identical_to_the_recorded_ones(pure: bool, tmp_path: Path
     if pure:
         assert ran_compiled == []  # none ran compiled under WGBENCH_PURE
     else:
-        assert ran_compiled == list(native.built_modules())  # every built module really ran compiled ...
-        assert set(ran_compiled) == set(
-            load_tool("build_native").MODULES
-        )  # ... and the build is of the build tool's list
+        # every built module really ran compiled (the wire codec only where the wire text is made) ...
+        loaded = [m for m in native.built_modules() if shard == 0 or m != "harness.buses.udpwire"]
+        assert ran_compiled == loaded
+        assert set(native.built_modules()) == set(load_tool("build_native").MODULES)  # ... of the build tool's list
     got, got_filtered = json.loads(payload), json.loads(payload_filtered)
-    expected = json.loads(DATA.read_text())
-    assert sorted(got) == sorted(expected)
+    expected = {k: v for k, v in json.loads(DATA.read_text()).items() if k in shard_logs(shard)}
+    assert sorted(got) == sorted(expected) and got
     changed = sorted(name for name in expected if got[name] != expected[name])
     assert changed == [], f"{mode}: logs differ from tests/data/log_hashes.json: {changed}"
-    before = json.loads(BEFORE_REDESIGN.read_text())
-    assert set(before) <= set(got_filtered) and len(before) >= 26  # every log of then but fault08
+    before = {k: v for k, v in json.loads(BEFORE_REDESIGN.read_text()).items() if k in got}
+    assert set(before) <= set(got_filtered)
     changed = sorted(name for name in before if got_filtered[name] != before[name])
     assert changed == [], f"{mode}: frames but ECU_RxStats/ECU_Dtc differ from the code before the redesign: {changed}"
 
@@ -170,7 +193,7 @@ def _main(argv: list[str]) -> None:
     native.activate()
     if argv[:1] == ["--print"]:
         filtered: dict[str, str] = {}
-        hashes = record_logs(Path(argv[1]), filtered)
+        hashes = record_logs(Path(argv[1]), filtered, int(argv[2]) if len(argv) > 2 else None)
         print(native.status())
         print(json.dumps(native.compiled_modules()))
         print(json.dumps(hashes, sort_keys=True))
