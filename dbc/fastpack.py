@@ -225,39 +225,29 @@ class FastPacker:
 
     def decode_word(self, data: bytes | bytearray) -> dict[str, float] | None:
         """:meth:`decode` with the payload as one integer (the faster interpreted)."""
-        word = int.from_bytes(data, "little")
-        out: dict[str, Any] = self._names.copy()
-        for f in self.fields:
-            r = (word >> f.start) & f.mask
-            if f.signed and r >> f.sign_bit:
-                r -= f.span
-            if f.identity or f.ints:
-                if not f.identity:
-                    r = r * f.int_scale + f.int_offset
-                if f.check and not f.low_tol <= r <= f.high_tol:
-                    return None
-                out[f.name] = r
-            else:
-                v = r * f.scale + f.offset
-                if f.check and not f.low_tol <= v <= f.high_tol:
-                    return None
-                out[f.name] = v
-        return out
+        return self._unpack(data, b"", False)
 
     def decode_bytes(self, data: bytes) -> dict[str, float] | None:
         """:meth:`decode` of a ``bytes`` byte by byte (the faster compiled: machine integers only)."""
+        return self._unpack(data, data, True)
+
+    def _unpack(self, data: bytes | bytearray, pdu: bytes, bytewise: bool) -> dict[str, float] | None:
+        word = 0 if bytewise else int.from_bytes(data, "little")
         out: dict[str, Any] = self._names.copy()
         for f in self.fields:
-            i = f.byte
-            r = data[i]
-            n = f.nbytes
-            s = 8
-            while n > 1:
-                i += 1
-                r |= data[i] << s
-                s += 8
-                n -= 1
-            r = (r >> f.shift) & f.mask
+            if bytewise:  # the field's bytes of pdu, lowest first
+                i = f.byte
+                r = pdu[i]
+                n = f.nbytes
+                s = 8
+                while n > 1:
+                    i += 1
+                    r |= pdu[i] << s
+                    s += 8
+                    n -= 1
+                r = (r >> f.shift) & f.mask
+            else:
+                r = (word >> f.start) & f.mask
             if f.signed and r >> f.sign_bit:
                 r -= f.span
             if f.identity or f.ints:
