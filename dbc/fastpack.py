@@ -215,7 +215,13 @@ class FastPacker:
                     hi |= raw >> (32 - start)
         if len(values) != len(self.app):
             raise EncodeError(f"{self.name}: unknown signals {sorted(set(values) - self.app_names)}")
-        return (lo | (counter & self.counter_mask) << self.counter_start) & 0xFFFFFFFF, hi
+        ctr, start = counter & self.counter_mask, self.counter_start
+        if start >= 32:
+            hi |= ctr << (start - 32)
+        else:
+            lo |= ctr << start
+            hi |= ctr >> (32 - start)
+        return lo & 0xFFFFFFFF, hi
 
     def decode(self, data: bytes | bytearray) -> dict[str, float] | None:
         """Every signal's value (the CRC and counter included); None if one is outside its limits."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import cantools
 import crc
@@ -337,3 +338,33 @@ def test_the_compiled_and_the_interpreted_ways_of_the_fast_codec_agree(name: str
     protect(spec.data_id, reference, counter)
     assert packer.protect_packed(lo, hi, counter, spec.data_id) == reference
     assert packer.encode_e2e(app, counter, spec.data_id) == reference
+
+
+def test_the_fast_codec_packs_a_counter_and_signals_anywhere_in_eight_bytes(tmp_path: Path) -> None:
+    # the bench DBC keeps its counters in bits 8..11; a user's may not: a counter in the upper half, a
+    # signal across bit 32, one in the top bits, each packed as cantools packs them
+    from dbc.fastpack import FastPacker
+
+    dbc_text = (
+        'VERSION ""\nBS_:\nBU_: A\n'
+        "BO_ 256 M: 8 A\n"
+        ' SG_ M_CRC : 0|8@1+ (1,0) [0|255] "" A\n'
+        ' SG_ M_Wide : 24|16@1- (0.5,-3) [-16387|16380] "" A\n'
+        ' SG_ M_Counter : 44|4@1+ (1,0) [0|15] "" A\n'
+        ' SG_ M_Top : 56|8@1+ (1,0) [0|255] "" A\n'
+    )
+    path = tmp_path / "m.dbc"
+    path.write_text(dbc_text)
+    msg = cantools.database.load_file(str(path)).get_message_by_name("M")
+    packer = FastPacker(msg, "M_CRC", "M_Counter")
+    for wide, top, counter in ((-16387.0, 0, 0), (16380.0, 255, 15), (1.5, 170, 9), (-3.0, 1, 6)):
+        values = {"M_Wide": wide, "M_Top": top}
+        reference = msg.encode({**values, "M_CRC": 0, "M_Counter": counter}, strict=True)
+        assert packer.encode(values, counter) == reference
+        lo, hi = packer._pack(values, counter)
+        assert (lo | hi << 32).to_bytes(8, "little") == reference
+        assert (
+            packer.decode_bytes(bytes(reference))
+            == packer.decode_word(reference)
+            == pytest.approx(msg.decode(reference, decode_choices=False))
+        )
