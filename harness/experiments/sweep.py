@@ -37,28 +37,29 @@ The spec (TOML)::
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import itertools
 import json
-import logging
 import math
 import signal
-import sys
 import threading
 import tomllib
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
 from typing import Any
 
 from dbc.errors import ConfigError
-from harness.experiments.sweepcase import run_and_keep, run_chunk, warm
+from harness.experiments.sweepcase import run_and_keep
+from harness.experiments.sweepdask import CHUNK_MAX as CHUNK_MAX
+from harness.experiments.sweepdask import CHUNKS_PER_WORKER as CHUNKS_PER_WORKER
+from harness.experiments.sweepdask import chunk_sizes as chunk_sizes
+from harness.experiments.sweepdask import dask_client, run_dask
+from harness.experiments.sweepdask import local_cluster_config as local_cluster_config
+from harness.experiments.sweepdask import local_start_method as local_start_method
 
 METHODS = ("grid", "lhs", "monte-carlo")
-CHUNK_MAX = 16  # cases per Dask task, at most (a finished task's rows are journalled together)
-CHUNKS_PER_WORKER = 4  # a task takes this share of what is left per worker (guided: see chunk_sizes)
 PLAIN = ("scenario", "fault", "engine_rpm", "throttle_pct", "calibration", "unit_seed")
 TOP = {"seed", "method", "cases", "calibration", "unit", "spread", "population_seed", "factors"}
 
@@ -266,105 +267,6 @@ def _run_local(todo: list[dict[str, Any]], out: Path, done: Callable[[dict[str, 
             signal.signal(signal.SIGINT, previous)
 
 
-def local_start_method() -> str:
-    """How a local cluster starts its workers: forked from this process on Linux (1.0-1.5 s sooner
-    than spawned ones, which each import Dask and the bench again, and they close sooner too);
-    elsewhere Dask's default, spawn (fork is not safe on macOS)."""
-    return "fork" if sys.platform.startswith("linux") else "spawn"
-
-
-def local_cluster_config() -> dict[str, Any]:
-    """Dask settings of a local cluster: its start method, and its diagnostics (for a dashboard the
-    sweep does not open) at a slower pace, since on two cores every wake-up of a worker's or the
-    scheduler's event loop is time taken from the cases (measured in three alternating pairs of
-    2-worker runs of the 200-case population sweep: the cases' summed time 15.2-15.9 s with these,
-    16.9-18.2 s with Dask's defaults)."""
-    return {
-        "distributed.worker.multiprocessing-method": local_start_method(),
-        "distributed.worker.profile.enabled": False,
-        "distributed.admin.tick.interval": "1s",
-        "distributed.admin.system-monitor.interval": "5s",
-        "distributed.worker.memory.monitor-interval": "5s",
-    }
-
-
-@contextlib.contextmanager
-def dask_client(workers: int, scheduler: str | None = None) -> Iterator[Any]:
-    """A Dask client: of the cluster at ``scheduler``, or of a local cluster of ``workers`` processes
-    (127.0.0.1), closed on the way out; None when ``workers`` <= 1 and no scheduler (run here).
-
-    A local cluster forks its workers (:func:`local_start_method`): enter this before starting
-    threads of one's own (a progress bar's), so that no lock they hold is copied held into a worker.
-    """
-    if workers <= 1 and scheduler is None:
-        yield None
-        return
-    try:
-        import dask
-        from dask.distributed import Client, LocalCluster
-    except ImportError:
-        raise ConfigError("sweeps on Dask need dask[distributed]: pip install 'wastegate-bench[sweep]'") from None
-    cluster = None
-    # a log line of Dask's scheduler thread written as a worker forks leaves the stream's lock held in
-    # the worker, which hangs on its own first line (seen: StreamHandler.flush); below WARNING none
-    dask_log = logging.getLogger("distributed")
-    level = dask_log.level
-    if scheduler is None and local_start_method() == "fork":
-        dask_log.setLevel(max(level, logging.WARNING))
-    try:
-        if scheduler is None:
-            with dask.config.set(local_cluster_config()):
-                if local_start_method() == "fork":
-                    warm()  # loaded once here, and the workers are forked with it: no import in each of them
-                cluster = LocalCluster(
-                    n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
-                )
-        try:
-            client = Client(cluster if cluster is not None else scheduler)
-        except BaseException:
-            if cluster is not None:
-                cluster.close()
-            raise
-        try:
-            yield client
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-    finally:
-        dask_log.setLevel(level)
-
-
-def chunk_sizes(n: int, workers: int) -> list[int]:
-    """Cases per task, in submission order: guided, each a ``1 / (CHUNKS_PER_WORKER * workers)`` share
-    of the cases left (at most :data:`CHUNK_MAX`), down to single cases at the end.
-
-    Long tasks first cost the scheduler little; short ones last keep the workers' finishing times
-    within about one case of each other (with equal tasks of 6 cases, the 200-case population sweep's
-    two workers finished 0.17-0.24 s apart).
-    """
-    sizes, left = [], n
-    while left > 0:
-        size = max(1, min(CHUNK_MAX, -(-left // (CHUNKS_PER_WORKER * workers))))
-        sizes.append(size)
-        left -= size
-    return sizes
-
-
-def _run_dask(todo: list[dict[str, Any]], out: Path, done: Callable[[dict[str, Any]], None], client: Any) -> None:
-    from dask.distributed import as_completed
-
-    workers = max(1, len(client.scheduler_info().get("workers", {})))
-    chunks, start = [], 0
-    for size in chunk_sizes(len(todo), workers):
-        chunks.append(todo[start : start + size])
-        start += size
-    futures = [client.submit(run_chunk, chunk, str(out), pure=False) for chunk in chunks]
-    for fut in as_completed(futures):
-        for row in fut.result():
-            done(row)
-
-
 def run(
     spec: SweepSpec,
     out: Path,
@@ -410,10 +312,10 @@ def run(
                 progress(1)
 
         if client is not None:
-            _run_dask(todo, out, done, client)
+            run_dask(todo, out, done, client)
         elif workers <= 1 and scheduler is None:
             _run_local(todo, out, done)
         else:
             with dask_client(workers, scheduler) as own:
-                _run_dask(todo, out, done, own)
+                run_dask(todo, out, done, own)
     return [rows[i] for i in sorted(rows)]
