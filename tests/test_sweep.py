@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -17,6 +18,7 @@ from dbc.errors import BenchError, ConfigError
 from harness.cli import main
 from harness.experiments import sweep, sweeptable
 from harness.experiments.faultmatrix import CASES, run_case
+from harness.experiments.sweepcase import _unit
 from harness.experiments.sweepcase import run_case as run_sweep_case
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -50,6 +52,10 @@ engine_rpm = [2400.0, 3000.0]
         ("[factors]\nscenario = ['fig14']\npopulation = 0\n", ["factors.population", ">= 1"]),
         ("[factors]\nscenario = ['fig14']\n'electric.K_motor' = {uniform = [1.0]}\n", ["factors.electric.K_motor"]),
         ("[factors\n", ["not TOML"]),
+        ("[factors]\nscenario = ['fig14']\nramp_to_rpm = 3000.0\n", ["ramp needs both"]),
+        ("[factors]\nfault = 'all'\nengine_rpm = [3000.0]\n", ["operating point", "a scenario's"]),
+        ("[factors]\nscenario = ['fig14']\nramp_to_rpm = 9000.0\nramp_rpm_s = 100.0\n", ["ramp_to_rpm", "0..6500"]),
+        ("[factors]\nscenario = ['fig14']\nthrottle_pct = {uniform = [20.0, 120.0]}\n", ["throttle_pct", "0..100"]),
     ],
 )
 def test_bad_specs_name_the_file_and_the_key(tmp_path: Path, text: str, words: list[str]) -> None:
@@ -88,6 +94,31 @@ def test_latin_hypercube_and_monte_carlo_are_seeded_and_within_their_ranges(tmp_
     assert strata == list(range(20))  # a Latin hypercube: one draw in each twentieth of the range
 
 
+def test_a_ramp_factor_ramps_the_engine_from_the_start_of_the_scenario(tmp_path: Path) -> None:
+    import can
+
+    from dbc import default_codec
+    from harness.experiments.scenarios import get, run_scenario
+    from harness.experiments.spec import EngineStep
+
+    text = "seed = 3\n[factors]\nscenario = ['fig14']\nunit_seed = [1]\nramp_to_rpm = 3600.0\nramp_rpm_s = [1000.0]\n"
+    (case,) = sweep.cases(sweep.load_spec(_spec(tmp_path, text)))
+    row = run_sweep_case(case, record=str(tmp_path / "ramp.log"))
+    codec, speeds = default_codec(), []
+    for msg in can.LogReader(str(tmp_path / "ramp.log")):
+        if msg.arbitration_id == codec.frame_id("ENG_Status"):
+            speeds.append((msg.timestamp, codec.decode(msg.arbitration_id, msg.data).signals["Engine_Speed"]))
+    at = {round(t, 2): v for t, v in speeds}
+    # as the emulator broadcast it: 2400 rpm at the start, then 1000 rpm/s, and 3600 from 1.2 s on
+    assert at[0.0] == pytest.approx(2400.0, abs=1.0)
+    assert at[0.6] == pytest.approx(3000.0, abs=15.0)
+    assert all(v == pytest.approx(3600.0, abs=1.0) for t, v in speeds if t > 1.3)
+    ramp = EngineStep(0.0, 3600.0, get("fig14").throttle_pct, 1000.0)
+    ref = run_scenario(replace(get("fig14"), engine_steps=(ramp,)), seed=case["seed"], unit=_unit(case, None))
+    assert row["step1.settling_s"] == pytest.approx(ref.steps[0].metrics.settling_time_s)
+    assert row["passed"] is ref.passed
+
+
 def test_the_case_is_the_unit_the_factors_say(tmp_path: Path) -> None:
     from harness.experiments.verify import draw_population
 
@@ -97,10 +128,7 @@ def test_the_case_is_the_unit_the_factors_say(tmp_path: Path) -> None:
     assert row["population"] == 1 and row["engine_rpm"] == 3000.0
     assert set(row) >= {"step1.overshoot_pct", "step1.settling_s.pass", "passed", "run_s"}
     # the same run as the scenario on that unit, with that seed and operating point
-    from dataclasses import replace
-
     from harness.experiments.scenarios import get, run_scenario
-    from harness.experiments.sweepcase import _unit
 
     unit = _unit(case, None)
     assert unit.electric.friction_static_pct == 4.0

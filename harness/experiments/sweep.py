@@ -30,6 +30,8 @@ The spec (TOML)::
     scenario = ["fig14", "fig15"]       # catalogue scenarios -- or fault = "all" / a list of fault cases
     population = 50                     # units 0..49 drawn from the spread -- or unit_seed = [1, 2, 3]
     engine_rpm = [2400.0, 3000.0]       # operating point (also throttle_pct)
+    ramp_to_rpm = 3600.0                # and a ramp from t = 0 to there, at ramp_rpm_s (both or none)
+    ramp_rpm_s = [500.0, 2000.0]
     calibration = ["a.toml", "b.toml"]  # calibration candidates
     "electric.K_motor" = {uniform = [14.0, 26.0], levels = 3}   # any unit-file key; {scale = [lo, hi]}
                                         # multiplies the base unit's value; levels: grid points
@@ -60,7 +62,9 @@ from harness.experiments.sweepdask import local_cluster_config as local_cluster_
 from harness.experiments.sweepdask import local_start_method as local_start_method
 
 METHODS = ("grid", "lhs", "monte-carlo")
-PLAIN = ("scenario", "fault", "engine_rpm", "throttle_pct", "calibration", "unit_seed")
+# the operating point of a scenario case: where the engine starts, and a ramp it runs from t = 0
+OPERATING = ("engine_rpm", "throttle_pct", "ramp_to_rpm", "ramp_rpm_s")
+PLAIN = ("scenario", "fault", *OPERATING, "calibration", "unit_seed")
 TOP = {"seed", "method", "cases", "calibration", "unit", "spread", "population_seed", "factors"}
 
 
@@ -116,7 +120,8 @@ def _fail(path: Path | str, key: str, what: str) -> ConfigError:
 def _factor(path: Path, name: str, value: Any, known_units: set[str]) -> Factor:
     if name not in (*PLAIN, "population") and name not in known_units:
         raise _fail(path, f"factors.{name}", "unknown factor; use scenario, fault, population, unit_seed, engine_rpm, "
-                    "throttle_pct, calibration or a unit-file key such as electric.K_motor")  # fmt: skip
+                    "throttle_pct, ramp_to_rpm, ramp_rpm_s, calibration or a unit-file key such as "
+                    "electric.K_motor")  # fmt: skip
     if name == "population":
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise _fail(path, "factors.population", f"must be a number of units >= 1, got {value!r}")
@@ -142,7 +147,7 @@ def _factor(path: Path, name: str, value: Any, known_units: set[str]) -> Factor:
             if unknown:
                 raise _fail(path, "factors.fault", f"{unknown[0]!r} is not a fault matrix case ({', '.join(names)})")
         return Factor(name, tuple(value))
-    if isinstance(value, dict) and name in known_units | {"engine_rpm", "throttle_pct"}:
+    if isinstance(value, dict) and name in known_units | set(OPERATING):
         kinds = [k for k in ("uniform", "scale") if k in value]
         extra = set(value) - {"uniform", "scale", "levels"}
         rng = value.get(kinds[0]) if len(kinds) == 1 else None
@@ -155,6 +160,18 @@ def _factor(path: Path, name: str, value: Any, known_units: set[str]) -> Factor:
             raise _fail(path, f"factors.{name}", "needs lo <= hi and levels a whole number")
         return Factor(name, (), lo, hi, kinds == ["scale"], levels)
     raise _fail(path, f"factors.{name}", f"levels are a list or a range table, got {value!r}")
+
+
+def _check_operating(path: Path, f: Factor) -> None:
+    """An operating-point factor's levels or range within what the engine and HIL_EngineCmd take."""
+    from emulator.engine import EngineParams
+
+    top = {"engine_rpm": EngineParams().max_rpm, "ramp_to_rpm": EngineParams().max_rpm}
+    top |= {"throttle_pct": 100.0, "ramp_rpm_s": 65535.0}  # % ; rpm/s: HIL_EngineCmd's EngineCmd_RampRate
+    if f.name in top:
+        values = [float(v) for v in f.levels] if f.levels else [f.lo, f.hi]
+        if not all(0.0 <= v <= top[f.name] for v in values):
+            raise _fail(path, f"factors.{f.name}", f"levels must be within 0..{top[f.name]:g}, got {values}")
 
 
 def load_spec(path: Path | str) -> SweepSpec:
@@ -187,6 +204,12 @@ def load_spec(path: Path | str) -> SweepSpec:
     names = {f.name for f in factors}
     if ("scenario" in names) == ("fault" in names):
         raise _fail(path, "factors", "needs exactly one of scenario or fault")
+    for f in factors:
+        _check_operating(path, f)
+    if "fault" in names and names & set(OPERATING):
+        raise _fail(path, "factors", "the operating point (engine_rpm, throttle_pct, ramps) is a scenario's")
+    if ("ramp_rpm_s" in names) != ("ramp_to_rpm" in names):
+        raise _fail(path, "factors", "a ramp needs both ramp_to_rpm (where to) and ramp_rpm_s (how fast)")
     if {"population", "unit_seed"} <= names:
         raise _fail(path, "factors", "population and unit_seed both choose the unit: give one")
     base: dict[str, Any] = {}

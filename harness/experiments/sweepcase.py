@@ -98,12 +98,16 @@ def run_case(case: dict[str, Any], record: str | None = None, plot: str | None =
         row["passed"] = bool(fr.passed)
     else:
         from harness.experiments.scenarios import get, run_scenario
+        from harness.experiments.spec import EngineStep
 
         scenario = get(str(case["scenario"]))
         if "engine_rpm" in case:
             scenario = replace(scenario, engine_rpm=float(case["engine_rpm"]))
         if "throttle_pct" in case:
             scenario = replace(scenario, throttle_pct=float(case["throttle_pct"]))
+        if "ramp_rpm_s" in case:  # the engine ramps from where it starts, from t = 0, as the scenario goes on
+            ramp = EngineStep(0.0, float(case["ramp_to_rpm"]), scenario.throttle_pct, float(case["ramp_rpm_s"]))
+            scenario = replace(scenario, engine_steps=(ramp, *scenario.engine_steps))
         result = run_scenario(scenario, seed=seed, record=record, ecu_config=config, unit=unit)
         for k, step in enumerate(result.steps, start=1):
             for check in step.checks:
