@@ -27,7 +27,7 @@ from typing import Any, Final, final
 
 from cantools.database.can import Message
 
-from dbc.e2e import CRC_INIT, CRC_TABLE, CRC_XOR, protect
+from dbc.e2e import e2e_crc_bytes, protect
 from dbc.errors import EncodeError
 from dbc.fastmath import NATIVE, round_half_even
 
@@ -159,21 +159,20 @@ class FastPacker:
 
     def protect_packed(self, lo: int, hi: int, counter: int, data_id: int) -> bytearray:
         """The payload of packed bits ``lo`` (0..31) and ``hi`` (32..63) with what :func:`dbc.e2e.protect`
-        writes into it (``counter`` in bits 8..11, the CRC of ``data_id`` and bytes 1.. in byte 0),
-        computed on the integers; for a payload of 2 bytes or more."""
-        lo = (lo & 0xFFFFF0FF) | (counter & 0x0F) << 8
-        table = CRC_TABLE
-        crc = table[CRC_INIT ^ (data_id & 0xFF)]
-        crc = table[crc ^ ((data_id >> 8) & 0xFF)]
-        for i in range(1, self.length):
-            byte = (lo >> (8 * i)) & 0xFF if i < 4 else (hi >> (8 * (i - 4))) & 0xFF
-            crc = table[crc ^ byte]
-        return self._payload((lo & 0xFFFFFF00) | (crc ^ CRC_XOR), hi)
+        writes into it (``counter`` in bits 8..11, the CRC of ``data_id`` and bytes 1.. in byte 0); for a
+        payload of 2 bytes or more."""
+        pdu = self._bytes((lo & 0xFFFFF0FF) | (counter & 0x0F) << 8, hi)
+        out = bytearray(pdu)
+        out[0] = e2e_crc_bytes(data_id, pdu)  # the CRC read off a bytes: its bytes are machine integers
+        return out
 
     def _payload(self, lo: int, hi: int) -> bytearray:
+        return bytearray(self._bytes(lo, hi))
+
+    def _bytes(self, lo: int, hi: int) -> bytes:
         if self.length <= 4:
-            return bytearray(lo.to_bytes(self.length, "little"))
-        return bytearray(lo.to_bytes(4, "little") + hi.to_bytes(self.length - 4, "little"))
+            return lo.to_bytes(self.length, "little")
+        return (lo | hi << 32).to_bytes(self.length, "little")
 
     def _pack(self, values: Mapping[str, Any], counter: int) -> tuple[int, int]:
         """Bits 0..31 and 32..63 of the payload (CRC zero); the errors of :meth:`encode`."""
