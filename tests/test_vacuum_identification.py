@@ -25,6 +25,11 @@ def identified():
     return identify(None, ramp_s=20.0, points=(STEP_POINT,))
 
 
+# the tests of the one identification run on one test worker: it is made once, not once on each
+IDENTIFIED = pytest.mark.xdist_group("vacuum-identified")
+
+
+@IDENTIFIED
 def test_static_compensator_eq6(identified) -> None:
     m = identified.fmap
     assert m.c1 == pytest.approx(vacuum.C1, rel=0.04)
@@ -33,12 +38,14 @@ def test_static_compensator_eq6(identified) -> None:
     assert m.c_wg_max == pytest.approx(vacuum.IDENTIFIED.c_wg_max, abs=2.5)
 
 
+@IDENTIFIED
 def test_time_constant_eq7_and_hysteresis(identified) -> None:
     assert identified.T_wg == pytest.approx(vacuum.T_WG_S, rel=0.1)
     # the faster ramp can only add up-ramp lag to the apparent play
     assert vacuum.HYST_PCT - 0.3 <= identified.hyst_pct <= vacuum.HYST_PCT + 1.5
 
 
+@IDENTIFIED
 def test_model_fit_eq2_is_like_the_papers(identified) -> None:
     """Paper, fig. 7: 83.71 % on validation data, low because of the nonlinearities."""
     assert 80.0 < identified.fit_valid_pct < 95.0
@@ -46,6 +53,7 @@ def test_model_fit_eq2_is_like_the_papers(identified) -> None:
     assert identified.fit_ramps_pct > 85.0
 
 
+@IDENTIFIED
 def test_identify_and_design_on_the_command_line(
     identified: vacuum_id.VacuumIdentified, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
