@@ -166,8 +166,8 @@ def _check_operating(path: Path, f: Factor) -> None:
     """An operating-point factor's levels or range within what the engine and HIL_EngineCmd take."""
     from emulator.engine import EngineParams
 
-    top = {"engine_rpm": EngineParams().max_rpm, "ramp_to_rpm": EngineParams().max_rpm}
-    top |= {"throttle_pct": 100.0, "ramp_rpm_s": 65535.0}  # % ; rpm/s: HIL_EngineCmd's EngineCmd_RampRate
+    rpm = EngineParams().max_rpm
+    top = {"engine_rpm": rpm, "ramp_to_rpm": rpm, "throttle_pct": 100.0, "ramp_rpm_s": 65535.0}  # rpm/s: HIL_EngineCmd
     if f.name in top:
         values = [float(v) for v in f.levels] if f.levels else [f.lo, f.hi]
         if not all(0.0 <= v <= top[f.name] for v in values):
