@@ -168,14 +168,21 @@ def test_the_benchmark_runs_both_in_new_processes_and_compares_their_tables(
 ) -> None:
     spec = _spec(tmp_path, SMALL)
     assert main(["sweep", str(spec), "--benchmark", "--workers", "2", "--repeat", "1", "--out", str(tmp_path)]) == 0
-    line = capsys.readouterr().out.strip().splitlines()[-1]
+    line, ceiling = capsys.readouterr().out.strip().splitlines()[-2:]
     assert line.startswith("4 cases, best of 1 (median): 1 worker ") and line.endswith("tables identical: True")
     one = float(line.split(": 1 worker ")[1].split(" s ")[0])
     two = float(line.split("(Dask LocalCluster) ")[1].split(" s ")[0])
     assert 0.0 < one < 120.0 and 0.0 < two < 120.0  # gross bounds: the wall times are the benchmark's figures
+    assert ceiling.startswith("host ceiling: 2 plain processes at once, no Dask, 1/2 of the cases each: ")
+    assert 0.0 < float(ceiling.split("each: ")[1].split(" s ")[0]) < 120.0
     assert sweeptable.same_table(
         sweeptable.journal_rows(tmp_path / "workers-1"), sweeptable.journal_rows(tmp_path / "workers-2")
     )
+    # the ceiling's two processes ran every case once between them: cases 0 and 2, and 1 and 3
+    halves = [sweeptable.journal_rows(tmp_path / f"split-{part}") for part in (0, 1)]
+    assert [[int(r["index"]) for r in half] for half in halves] == [[0, 2], [1, 3]]
+    merged = sorted(halves[0] + halves[1], key=lambda r: int(r["index"]))
+    assert sweeptable.same_table(sweeptable.journal_rows(tmp_path / "workers-1"), merged)
     (tmp_path / "bad.toml").write_text("[factors]\nscenario = ['no-such-scenario']\n")
     with pytest.raises(BenchError, match="the 1-worker run failed"):
         sweeptable.benchmark(tmp_path / "bad.toml", tmp_path, 2, repeat=1)

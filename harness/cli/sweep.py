@@ -41,7 +41,8 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         "--benchmark",
         action="store_true",
         help="run the spec on 1 worker and on --workers (Dask), --repeat times each, alternating, each in a new "
-        "process; print the best (and median) wall times, the speed-up of the bests, same tables?",
+        "process; print the best (and median) wall times, the speed-up of the bests, same tables?; and the host's "
+        "ceiling: --workers plain processes at once without Dask, each a share of the cases",
     )
     p.add_argument("--repeat", type=positive_int, default=3, help="with --benchmark: runs of each (default 3)")
     add_output_arguments(p, progress=True)
@@ -80,6 +81,9 @@ def _sweep(args: argparse.Namespace) -> int:
         print(f"{fig['cases']} cases, best of {fig['repeat']} (median): 1 worker {fig['wall_1_s']:.1f} s "
               f"({fig['median_1_s']:.1f}), {n} workers (Dask LocalCluster) {fig[f'wall_{n}_s']:.1f} s "
               f"({fig[f'median_{n}_s']:.1f}): {fig['speedup']:.2f}x; tables identical: {fig['identical']}")  # fmt: skip
+        print(f"host ceiling: {n} plain processes at once, no Dask, 1/{n} of the cases each: "
+              f"{fig['wall_split_s']:.1f} s ({fig['median_split_s']:.1f}): {fig['ceiling']:.2f}x; Dask reaches "
+              f"{100.0 * fig['speedup'] / fig['ceiling']:.0f} % of it")  # fmt: skip
         return 0 if fig["identical"] else 3
     try:
         # the cluster first: a local one forks its workers, which must not happen beside the bar's thread

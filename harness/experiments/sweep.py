@@ -268,7 +268,7 @@ def cases(spec: SweepSpec) -> list[dict[str, Any]]:
     return out
 
 
-def _run_local(todo: list[dict[str, Any]], out: Path, done: Callable[[dict[str, Any]], None]) -> None:
+def run_local(todo: list[dict[str, Any]], out: Path, done: Callable[[dict[str, Any]], None]) -> None:
     """Here, one after the other; Ctrl-C stops after the running case (a second one at once)."""
     stop: list[int] = []
     previous = None
@@ -337,7 +337,7 @@ def run(
         if client is not None:
             run_dask(todo, out, done, client)
         elif workers <= 1 and scheduler is None:
-            _run_local(todo, out, done)
+            run_local(todo, out, done)
         else:
             with dask_client(workers, scheduler) as own:
                 run_dask(todo, out, done, own)

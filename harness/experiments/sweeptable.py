@@ -150,9 +150,10 @@ def same_table(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> bool:
 
 
 def timed_run(argv: list[str]) -> None:
-    """One run of the sweep benchmark, in a new process (``argv``: spec, folder, workers): the spec
-    into the folder, its wall time printed as ``WALL <s>`` (the run only: cases, and a local
-    cluster's start and close)."""
+    """One run of the sweep benchmark, in a new process (``argv``: spec, folder, workers[, part, parts]):
+    the spec into the folder, its wall time printed as ``WALL <s>`` (the run only: cases, and a local
+    cluster's start and close).  With ``part`` and ``parts``: only the cases ``part::parts``, here, one
+    after the other (no Dask; the benchmark's host ceiling runs ``parts`` of them at once)."""
     spec_path, folder, workers = argv[0], argv[1], int(argv[2])
     from harness import native
 
@@ -162,9 +163,45 @@ def timed_run(argv: list[str]) -> None:
 
     spec = sweep.load_spec(spec_path)
     shutil.rmtree(folder, ignore_errors=True)
-    t0 = time.perf_counter()
-    sweep.run(spec, Path(folder), workers=workers)
-    print(f"WALL {time.perf_counter() - t0:.6f}", flush=True)
+    if len(argv) < 5:
+        t0 = time.perf_counter()
+        sweep.run(spec, Path(folder), workers=workers)
+        print(f"WALL {time.perf_counter() - t0:.6f}", flush=True)
+        return
+    part, parts = int(argv[3]), int(argv[4])
+    todo = sweep.cases(spec)[part::parts]
+    out = Path(folder)
+    out.mkdir(parents=True)
+    with (out / "cases.jsonl").open("w") as sink:
+        sink.write(json.dumps({"spec": spec.digest, "cases": len(todo), "part": part, "parts": parts}) + "\n")
+
+        def done(row: dict[str, Any]) -> None:
+            sink.write(json.dumps(row) + "\n")
+
+        t0 = time.perf_counter()
+        sweep.run_local(todo, out, done)
+        wall = time.perf_counter() - t0
+    print(f"WALL {wall:.6f}", flush=True)
+
+
+def _walls(runs: list[tuple[str, subprocess.Popen[str]]]) -> list[float]:
+    """Each run's ``WALL`` figure, once all have ended; BenchError naming the first that failed."""
+    walls = []
+    for what, proc in runs:
+        stdout, stderr = proc.communicate()
+        lines = [x for x in stdout.splitlines() if x.startswith("WALL ")]
+        if proc.returncode != 0 or not lines:
+            tail = (stderr.strip().splitlines() or ["no output"])[-1]
+            raise BenchError(f"the {what} failed: {tail}")
+        walls.append(float(lines[-1].split()[1]))
+    return walls
+
+
+def _start(args: list[str]) -> subprocess.Popen[str]:
+    code = "import sys; from harness.experiments.sweeptable import timed_run; timed_run(sys.argv[1:])"
+    return subprocess.Popen(
+        [sys.executable, "-c", code, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
 
 
 def journal_rows(folder: Path) -> list[dict[str, Any]]:
@@ -177,38 +214,40 @@ def benchmark(spec_path: Path, out: Path, workers: int, repeat: int = 3) -> dict
     """The sweep benchmark: the spec on 1 worker (no Dask) and on ``workers`` (a local Dask cluster),
     ``repeat`` times each, alternating, every run in a new process (each starts cold, as a user's
     ``wgbench sweep`` does); the best and median wall times, the speed-up of the bests, and whether
-    every run gave the same table."""
+    every run gave the same table.
+
+    And the host's ceiling: ``workers`` plain processes started at once, no Dask, each running
+    every ``workers``-th case (its wall time the last one's).  What it loses against ``workers``
+    times the 1-worker speed is what the host's cores lose running side by side; what the Dask run
+    loses against it is Dask's (its import, its cluster, its scheduling)."""
     import statistics
 
-    walls: dict[int, list[float]] = {1: [], workers: []}
+    walls: dict[Any, list[float]] = {1: [], workers: [], "split": []}
     tables: list[list[dict[str, Any]]] = []
     for _ in range(repeat):
         for n in (1, workers):
             folder = out / f"workers-{n}"
-            code = "import sys; from harness.experiments.sweeptable import timed_run; timed_run(sys.argv[1:])"
-            done = subprocess.run(
-                [sys.executable, "-c", code, str(spec_path), str(folder), str(n)],
-                capture_output=True,
-                text=True,
-                check=False,
-            )
-            lines = [x for x in done.stdout.splitlines() if x.startswith("WALL ")]
-            if done.returncode != 0 or not lines:
-                tail = (done.stderr.strip().splitlines() or ["no output"])[-1]
-                raise BenchError(f"the {n}-worker run failed: {tail}")
-            walls[n].append(float(lines[-1].split()[1]))
+            walls[n] += _walls([(f"{n}-worker run", _start([str(spec_path), str(folder), str(n)]))])
             tables.append(journal_rows(folder))
-    best_1, best_n = min(walls[1]), min(walls[workers])
+        folders = [out / f"split-{part}" for part in range(workers)]
+        procs = [_start([str(spec_path), str(f), "1", str(part), str(workers)]) for part, f in enumerate(folders)]
+        walls["split"].append(max(_walls([(f"split run {k + 1}/{workers}", p) for k, p in enumerate(procs)])))
+        tables.append(sorted((r for f in folders for r in journal_rows(f)), key=lambda r: int(r["index"])))
+    best_1, best_n, best_split = min(walls[1]), min(walls[workers]), min(walls["split"])
     return {
         "cases": len(tables[0]),
         "workers": workers,
         "repeat": repeat,
         "wall_1_s": best_1,
         f"wall_{workers}_s": best_n,
+        "wall_split_s": best_split,
         "median_1_s": statistics.median(walls[1]),
         f"median_{workers}_s": statistics.median(walls[workers]),
+        "median_split_s": statistics.median(walls["split"]),
         "walls_1_s": walls[1],
         f"walls_{workers}_s": walls[workers],
+        "walls_split_s": walls["split"],
         "speedup": best_1 / best_n,
+        "ceiling": best_1 / best_split,
         "identical": all(same_table(tables[0], t) for t in tables[1:]),
     }
