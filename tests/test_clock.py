@@ -5,29 +5,28 @@ from __future__ import annotations
 import asyncio
 import asyncio.base_events
 
+import can
 import pytest
 
+from dbc.codec import default_codec
+from dbc.step import Transmitter
 from harness.runtime import clock
 from harness.runtime.clock import LoopClock, SimEventLoop
 from harness.runtime.drive import Lockstep, Node
+from harness.runtime.port import BusPort
 
 
-class _Idle:
-    """A step that is never called: these nodes' own ``tick`` replaces the bus round."""
+class _Recorder:
+    """A step that logs when it ran (its node reads no bus and sends nothing)."""
 
     name, period_s, rx, tx = "counter", 0.001, (), ()
 
-    def step(self, *args: object) -> list[tuple[int, bytes]]:
-        return []
-
-
-class _Recorder(Node):
-    def __init__(self, c: LoopClock, log: list[tuple[str, float]]) -> None:
-        super().__init__(_Idle(), c, None)  # type: ignore[arg-type]  # no bus: the tick only records its time
+    def __init__(self, log: list[tuple[str, float]]) -> None:
         self.log = log
 
-    def tick(self, now: float) -> None:
+    def step(self, now: float, *args: object) -> list[tuple[int, bytes]]:
         self.log.append(("tick", now))
+        return []
 
 
 def _run(fast: bool, monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, float]]:
@@ -38,7 +37,9 @@ def _run(fast: bool, monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, float]]
     async def main() -> None:
         loop = asyncio.get_running_loop()
         c = LoopClock()
-        async with Lockstep(c, [_Recorder(c, log)], 0.001):
+        bus = can.Bus(interface="virtual", channel="lockstep-times")
+        node = Node(_Recorder(log), c, BusPort(bus, default_codec(), (), ()), reads=False)
+        async with Lockstep(c, [node], 0.001):
             # other timers: between ticks, on a tick, just after one (within the clock resolution)
             loop.call_later(0.0104, lambda: log.append(("later", loop.time())))
             loop.call_at(0.02, lambda: log.append(("on a tick", loop.time())))
@@ -46,6 +47,7 @@ def _run(fast: bool, monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, float]]
             for delay in (0.0037, 0.011, 0.0005, 0.02):
                 await asyncio.sleep(delay)
                 log.append(("sleep", loop.time()))
+        bus.shutdown()
         monkeypatch.undo()
 
     loop = SimEventLoop()
@@ -84,3 +86,46 @@ def test_advance_to_refuses_when_anything_else_is_due() -> None:
 
 def test_the_select_bound_is_asyncios() -> None:
     assert clock._MAX_SELECT_S == asyncio.base_events.MAXIMUM_SELECT_TIMEOUT  # type: ignore[attr-defined]
+
+
+class _Count:
+    """A step that counts the frames it is handed."""
+
+    name, period_s, rx, tx = "counter", 0.001, ("WG_Command",), ()
+
+    def __init__(self) -> None:
+        self.frames = 0
+
+    def step(self, now: float, k: int, frames: list[object], *args: object) -> list[tuple[int, bytes]]:
+        self.frames += len(frames)
+        return []
+
+
+@pytest.mark.parametrize("reads", [True, False], ids=["reads", "transmit-only"])
+def test_a_transmit_only_node_leaves_what_arrives_on_its_bus(reads: bool) -> None:
+    codec = default_codec()
+    out = Transmitter(codec, ("WG_Command",))
+    out.send("WG_Command", {"Command_Mode": 1, "Command_Duty": 50.0})
+    ((fid, data),) = out.take()
+    step = _Count()
+
+    async def main() -> int:
+        bus = can.Bus(interface="virtual", channel=f"reads-{reads}")
+        other = can.Bus(interface="virtual", channel=f"reads-{reads}")
+        try:
+            port = BusPort(bus, codec, step.rx, ())
+            other.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+            c = LoopClock()
+            async with Lockstep(c, [Node(step, c, port, reads=reads)], 0.001):
+                await asyncio.sleep(0.0035)
+            return len(port.poll())  # what the ticks left queued
+        finally:
+            bus.shutdown()
+            other.shutdown()
+
+    loop = SimEventLoop()
+    try:
+        left = loop.run_until_complete(main())
+    finally:
+        loop.close()
+    assert (step.frames, left) == ((1, 0) if reads else (0, 1))

@@ -11,6 +11,7 @@ import selectors
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 
 import can
 import numpy as np
@@ -30,6 +31,7 @@ from harness.realtime.monitor import SignalTable
 from harness.realtime.process import ecu_calibration
 from harness.runtime.clock import LoopClock
 from harness.runtime.drive import Node, first_deadline, run_lockstep
+from harness.runtime.port import BusPort
 from harness.runtime.rtclock import RealtimeClock, new_realtime_loop
 from harness.runtime.stats import LoopStats
 
@@ -111,39 +113,54 @@ def test_realtime_loop_uses_a_microsecond_timer() -> None:
         loop.close()
 
 
-class _Idle:
-    """A step that is never called: these nodes' own ``tick`` replaces the bus round."""
+class _Times:
+    """A step that records when it ran and on which deadline; with ``fail_at``, raises on that call."""
 
     name, period_s, rx, tx = "counter", 0.001, (), ()
 
-    def step(self, *args: object) -> list[tuple[int, bytes]]:
+    def __init__(self, fail_at: int = 0) -> None:
+        self.times: list[float] = []
+        self.deadlines: list[int] = []
+        self.fail_at = fail_at
+
+    def step(self, now: float, k: int, *args: object) -> list[tuple[int, bytes]]:
+        self.times.append(now)
+        self.deadlines.append(k)
+        if len(self.times) == self.fail_at:
+            raise RuntimeError(f"tick {self.fail_at} failed")
         return []
 
 
-class _Counter(Node):
-    def __init__(self, clock: RealtimeClock) -> None:
-        super().__init__(_Idle(), clock, None)  # type: ignore[arg-type]  # ticks touch no bus
-        self.times: list[float] = []
+@pytest.fixture
+def quiet_port() -> Iterator[BusPort]:
+    """A port on a bus of its own, for nodes that only tick (``reads=False``, nothing sent)."""
+    bus = can.Bus(interface="virtual", channel=f"tick-only-{id(object())}")
+    try:
+        yield BusPort(bus, default_codec(), (), ())
+    finally:
+        bus.shutdown()
 
-    def tick(self, now: float) -> None:
-        self.times.append(now)
+
+def _ticker(clock: RealtimeClock, port: BusPort, fail_at: int = 0) -> tuple[Node, _Times]:
+    step = _Times(fail_at)
+    return Node(step, clock, port, reads=False), step
 
 
 @pytest.mark.realtime
 @pytest.mark.asyncio
 @pytest.mark.parametrize("hold_s", [0.0, 0.01], ids=["every-tick-through-the-loop", "hold-10ms"])
-async def test_realtime_clock_ticks_on_absolute_deadlines(hold_s: float) -> None:
+async def test_realtime_clock_ticks_on_absolute_deadlines(hold_s: float, quiet_port: BusPort) -> None:
     clock = RealtimeClock(hold_s=hold_s)
     await clock.start_on_grid()
     assert clock.epoch / 0.01 == pytest.approx(round(clock.epoch / 0.01), abs=1e-6)  # on the shared 10 ms grid
     assert 0.0 <= clock.now() < 0.05  # time counts from the epoch, like simulated time
-    node = _Counter(clock)
+    node, ticks = _ticker(clock, quiet_port)
     task = asyncio.create_task(run_lockstep(clock, [node], 0.001))
     await asyncio.sleep(0.3)
     task.cancel()
     with pytest.raises(asyncio.CancelledError):
         await task
-    t = np.asarray(node.times)
+    t = np.asarray(ticks.times)
     # gross bounds only (2 busy cores): ~300 ticks, deadlines absolute so the
     # mean period is 1 ms whatever the single-tick lateness; under a hold the
     # test's own sleep may end up to hold_s late
@@ -155,17 +172,17 @@ async def test_realtime_clock_ticks_on_absolute_deadlines(hold_s: float) -> None
 
 @pytest.mark.realtime
 @pytest.mark.asyncio
-async def test_a_node_started_late_keeps_its_phase_on_the_grid() -> None:
+async def test_a_node_started_late_keeps_its_phase_on_the_grid(quiet_port: BusPort) -> None:
     clock = RealtimeClock()
     await clock.start_on_grid()
     await asyncio.sleep(0.0033)  # start-up work between the epoch and the node's first tick
-    node = _Counter(clock)
+    node, ticks = _ticker(clock, quiet_port)
     task = asyncio.create_task(run_lockstep(clock, [node], 0.001, phase_s=0.0005))
     await asyncio.sleep(0.1)
     task.cancel()
     with pytest.raises(asyncio.CancelledError):
         await task
-    t = np.asarray(node.times)
+    t = np.asarray(ticks.times)
     assert t[0] >= 0.0035
     offset = (t - 0.0005) % 0.001  # how far past its phase each tick ran: only its lateness
     assert np.median(offset) < 0.3e-3  # gross: a busy machine wakes late, but not by a phase
@@ -173,32 +190,20 @@ async def test_a_node_started_late_keeps_its_phase_on_the_grid() -> None:
     assert first_deadline(LoopClock(), 0.001, 0.0005) == pytest.approx(LoopClock().now() + 0.0005, abs=1e-3)
 
 
-class _Failing(_Counter):
-    def __init__(self, clock: RealtimeClock) -> None:
-        super().__init__(clock)
-        self.deadlines: list[int] = []
-
-    def tick(self, now: float) -> None:
-        super().tick(now)
-        self.deadlines.append(self.k)
-        if len(self.times) == 5:
-            raise RuntimeError("tick 5 failed")
-
-
 @pytest.mark.realtime
 @pytest.mark.asyncio
 @pytest.mark.parametrize(("spin_s", "hold_s"), [(0.0, 0.0), (0.0, 0.01), (1e-4, 0.0)])
-async def test_a_failing_tick_ends_the_driver_with_its_error(spin_s: float, hold_s: float) -> None:
+async def test_a_failing_tick_ends_the_driver_with_its_error(spin_s: float, hold_s: float, quiet_port: BusPort) -> None:
     # without a spin the ticks run from loop timers (under a hold: several per
     # callback), with one from a sleeping task
     clock = RealtimeClock(spin_s, hold_s)
     assert (clock.loop_epoch is None) == (spin_s > 0)
-    node = _Failing(clock)
+    node, ticks = _ticker(clock, quiet_port, fail_at=5)
     with pytest.raises(RuntimeError, match="tick 5 failed"):
         await asyncio.wait_for(run_lockstep(clock, [node], 0.001), timeout=5.0)
-    assert len(node.times) == 5
+    assert len(ticks.times) == 5
     # on the 1 ms deadlines, not in a burst: one tick per deadline, none before its deadline
-    assert np.all(np.diff(node.deadlines) >= 1)
+    assert np.all(np.diff(ticks.deadlines) >= 1)
     assert node.loop_stats.percentile(0) >= -1e-6
 
 
@@ -240,11 +245,11 @@ def test_clock_refuses_a_silly_spin_or_hold() -> None:
 
 @pytest.mark.realtime
 @pytest.mark.asyncio
-async def test_under_a_hold_the_loop_gets_a_turn_every_hold() -> None:
+async def test_under_a_hold_the_loop_gets_a_turn_every_hold(quiet_port: BusPort) -> None:
     hold_s = 0.01
     clock = RealtimeClock(hold_s=hold_s)
     await clock.start_on_grid()
-    node = _Counter(clock)
+    node, ticks = _ticker(clock, quiet_port)
     turns: list[float] = []
     task = asyncio.create_task(run_lockstep(clock, [node], 0.001))
     t_end = clock.now() + 0.3
@@ -254,7 +259,7 @@ async def test_under_a_hold_the_loop_gets_a_turn_every_hold() -> None:
     task.cancel()
     with pytest.raises(asyncio.CancelledError):
         await task
-    t = np.asarray(node.times)
+    t = np.asarray(ticks.times)
     # the ticks: one per deadline, on the grid, none before its deadline
     assert np.all(np.diff(t) > 0) and 200 <= t.size <= 320
     assert node.loop_stats.percentile(0) >= -1e-6

@@ -60,6 +60,8 @@ MODULES: tuple[str, ...] = (
     "harness.runtime.stats",
     "harness.buses.frames",
     "harness.runtime.rx",
+    "harness.runtime.port",
+    "harness.runtime.drive",
     "harness.buses.udpwire",
 )
 GROUP = "wgbench_native"  # mypyc's shared library: wgbench_native__mypyc

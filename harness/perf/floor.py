@@ -70,13 +70,6 @@ class _FloorStep:
         return self.out.take()
 
 
-class _FloorPort(BusPort):
-    """The port of the stages without a poll: nothing is read."""
-
-    def poll(self, now: float | None = None) -> list[Decoded]:
-        return []
-
-
 async def measure_floor(seconds: float, bus_spec: str, hold_s: float = DEFAULT_HOLD_S) -> dict[str, Stage]:
     """Each stage of :data:`STAGES`, ``seconds`` long."""
     codec = default_codec()
@@ -85,10 +78,10 @@ async def measure_floor(seconds: float, bus_spec: str, hold_s: float = DEFAULT_H
     try:
         for stage, (send, poll) in zip(STAGES, ((False, False), (True, False), (True, True)), strict=True):
             step = _FloorStep(codec, send)
-            port = (BusPort if poll else _FloorPort)(bus, codec, step.rx, step.tx)
+            port = BusPort(bus, codec, step.rx, step.tx)
             clock = RealtimeClock(hold_s=hold_s)
             await clock.start_on_grid()
-            node = Node(step, clock, port)
+            node = Node(step, clock, port, reads=poll)  # the stages without a poll read nothing
             port.poll()  # start from an empty queue
             quiet_gc()
             task = asyncio.create_task(run_lockstep(clock, [node], node.period_s))
@@ -101,7 +94,7 @@ async def measure_floor(seconds: float, bus_spec: str, hold_s: float = DEFAULT_H
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await task
-            BusPort.poll(port)  # what the send-only stage left queued
+            port.poll()  # what the send-only stage left queued
     finally:
         bus.shutdown()
     return out

@@ -17,6 +17,7 @@ import contextlib
 import math
 import time
 from types import TracebackType
+from typing import final
 
 from dbc.step import Step
 from harness.runtime.clock import Clock, SimEventLoop
@@ -24,15 +25,22 @@ from harness.runtime.port import BusPort
 from harness.runtime.stats import LoopStats
 
 
+@final
 class Node:
     """One step on the bus; a periodic participant and an async context manager that owns one task.
 
     ``tick`` runs at ``t0 + k * period``; a tick that starts more than a
     period late skips the missed deadlines (counted in
     ``loop_stats.skipped``) rather than bursting to catch up.
+
+    ``reads`` false: a transmit-only node, whose ticks do not read the bus
+    (its step gets no frames; what arrives queues on the bus).
+
+    Not for subclassing (it is compiled with the hot path): what a node
+    does is its step's.
     """
 
-    def __init__(self, step: Step, clock: Clock, port: BusPort, phase_s: float = 0.0) -> None:
+    def __init__(self, step: Step, clock: Clock, port: BusPort, phase_s: float = 0.0, reads: bool = True) -> None:
         self.step = step
         self.name = step.name
         self.period_s = step.period_s
@@ -42,6 +50,7 @@ class Node:
         # fixes the order of nodes that share a period (sensor sample first,
         # then the controller), as sample and compute phases do on hardware
         self.phase_s = phase_s
+        self.reads = reads
         self.loop_stats = LoopStats(self.period_s)
         self.k = 0  # tick index
         self._task: asyncio.Task[None] | None = None
@@ -67,7 +76,7 @@ class Node:
     def tick(self, now: float) -> None:
         """One period: poll the port, run the step, send what it returned.  Does not block."""
         port = self.port
-        frames = self.step.step(now, self.k, port.poll(now), port.stats, self.loop_stats)
+        frames = self.step.step(now, self.k, port.poll(now) if self.reads else [], port.stats, self.loop_stats)
         send = port.send_frame
         for fid, data in frames:
             send(fid, data, now)
@@ -215,6 +224,7 @@ def _tick_all(nodes: list[Node], t0: float, k: int, period_s: float, now: float)
     return k
 
 
+@final
 class Lockstep:
     """The simulated-time driver: nodes of one period ticked in list order from loop timers.
 

@@ -9,6 +9,7 @@ on the bus, counting bus errors instead of raising them.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
+from typing import final
 
 import can
 
@@ -22,8 +23,12 @@ from harness.runtime.rx import FrameDecoder, drain
 SENT_MEMORY = 256  # own frames remembered for echo recognition (a quarter of a second of the ECU's)
 
 
+@final
 class BusPort:
-    """A node's connection to the bus: decode and count on receive, count on send."""
+    """A node's connection to the bus: decode and count on receive, count on send.
+
+    Not for subclassing (it is compiled with the hot path); a wrapper of its receiver
+    (``receiver``) or a ``tap`` sees what it reads."""
 
     def __init__(
         self,
