@@ -24,7 +24,7 @@ from dataclasses import dataclass, field, replace
 from functools import cache
 from importlib import resources
 from pathlib import Path
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 import cantools
 import cantools.database
@@ -37,7 +37,8 @@ from dbc.fastmath import NATIVE
 from dbc.fastpack import FastPacker
 from dbc.secoc import SecOc
 
-EVENT_RESYNC_S = 0.1  # an event message's first frame after this long starts a new sequence, whatever its counter
+# an event message's first frame after this long starts a new sequence, whatever its counter
+EVENT_RESYNC_S: Final = 0.1
 
 # the package's directory, not this module's file: a compiled build of this module lives elsewhere (harness.native)
 DBC_PATH = Path(str(resources.files("dbc").joinpath("wastegate.dbc")))
@@ -54,8 +55,8 @@ class Decoded(NamedTuple):
     data: bytes = b""  # the payload of a raw (diagnostic) frame; empty for an E2E message
 
 
-_EMPTY: Mapping[str, float] = {}
-_new_tuple = tuple.__new__
+_EMPTY: Final[Mapping[str, float]] = {}
+_new_tuple: Final = tuple.__new__
 
 
 def make_decoded(name: str | None, signals: Mapping[str, float], status: E2EStatus, counter: int, lost: int) -> Decoded:

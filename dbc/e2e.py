@@ -17,10 +17,11 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import Final
 
 import crc
 
-COUNTER_MODULO = 16
+COUNTER_MODULO: Final = 16
 
 
 def _make_table() -> tuple[int, ...]:
@@ -39,9 +40,11 @@ def _make_table() -> tuple[int, ...]:
     return tuple(calc.checksum(bytes([i])) for i in range(256))
 
 
-CRC_TABLE: tuple[int, ...] = _make_table()
-CRC_INIT = crc.Crc8.SAEJ1850.value.init_value
-CRC_XOR = crc.Crc8.SAEJ1850.value.final_xor_value
+# Final: compiled code reads these as C statics, not from the module's dict
+CRC_TABLE: Final[tuple[int, ...]] = _make_table()
+CRC_BYTES: Final[bytes] = bytes(CRC_TABLE)  # the same table, whose entries compiled code reads as machine integers
+CRC_INIT: Final[int] = crc.Crc8.SAEJ1850.value.init_value
+CRC_XOR: Final[int] = crc.Crc8.SAEJ1850.value.final_xor_value
 
 
 def crc8_j1850(data: bytes | bytearray, init: int = CRC_INIT) -> int:
@@ -64,8 +67,8 @@ def e2e_crc(data_id: int, payload: bytes | bytearray) -> int:
 
 
 def e2e_crc_bytes(data_id: int, payload: bytes) -> int:
-    """:func:`e2e_crc` of a ``bytes`` (compiled, its bytes are read as machine integers)."""
-    table = CRC_TABLE
+    """:func:`e2e_crc` of a ``bytes`` (compiled, its bytes and the table's are read as machine integers)."""
+    table = CRC_BYTES
     value = table[CRC_INIT ^ (data_id & 0xFF)]
     value = table[value ^ ((data_id >> 8) & 0xFF)]
     for i in range(1, len(payload)):

@@ -14,13 +14,14 @@ from __future__ import annotations
 import math
 from collections import deque
 from copy import deepcopy as _deepcopy
-from typing import Any, cast, final
+from typing import Any, Final, cast, final
 
 import can
 
-MAX_TIMESTAMP = 4294967296.0  # s: 2**32, past every wall clock and simulated time the bench sees
-_new = object.__new__
-_Message = can.Message
+MAX_TIMESTAMP: Final = 4294967296.0  # s: 2**32, past every wall clock and simulated time the bench sees
+# Final: compiled code reads these as C statics, not from the module's dict
+_new: Final = object.__new__
+_Message: Final = can.Message
 
 # the slots set below: the tests check this against can.Message.__slots__
 SLOTS = frozenset(

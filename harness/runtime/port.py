@@ -9,7 +9,7 @@ on the bus, counting bus errors instead of raising them.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from typing import final
+from typing import Final, final
 
 import can
 
@@ -20,7 +20,7 @@ from dbc.secoc import TRIES_PER_POLL, SecOc
 from harness.buses.frames import tx_frame
 from harness.runtime.rx import FrameDecoder, drain
 
-SENT_MEMORY = 256  # own frames remembered for echo recognition (a quarter of a second of the ECU's)
+SENT_MEMORY: Final = 256  # own frames remembered for echo recognition (a quarter of a second of the ECU's)
 
 
 @final

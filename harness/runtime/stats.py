@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Final
 
 import numpy as np
 
-RECENT = 1000  # ticks the recent percentiles are taken over
+RECENT: Final = 1000  # ticks the recent percentiles are taken over
 
 
 @dataclass
