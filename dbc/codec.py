@@ -59,10 +59,13 @@ _EMPTY: Final[Mapping[str, float]] = {}
 _new_tuple: Final = tuple.__new__
 
 
+_DECODED: Final = Decoded  # the class as a C static when compiled
+
+
 def make_decoded(name: str | None, signals: Mapping[str, float], status: E2EStatus, counter: int, lost: int) -> Decoded:
     """``Decoded(name, signals, status, counter, lost)``, without the class's Python ``__new__`` (half the
     cost of a frame's decode, compiled): the same tuple."""
-    return _new_tuple(Decoded, (name, signals, status, counter, lost, b""))
+    return _new_tuple(_DECODED, (name, signals, status, counter, lost, b""))
 
 
 @dataclass(frozen=True)

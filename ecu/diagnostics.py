@@ -48,6 +48,7 @@ non-volatile memory does.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Final
 
 from dbc import values
 from dbc.errors import ConfigError
@@ -221,6 +222,11 @@ class DiagnosticLimits:
 
 
 E2EState = values.StatusFeedbackE2E  # ECU_Status.Status_FeedbackE2E, from the DBC (dbc/values.py)
+# the states as C statics when compiled (a frame's check reads them without a lookup of the class and its member)
+_NODATA: Final = E2EState.NODATA
+_INIT: Final = E2EState.INIT
+_VALID: Final = E2EState.VALID
+_INVALID: Final = E2EState.INVALID
 
 
 class E2EStateMachine:
@@ -273,7 +279,7 @@ class E2EStateMachine:
     def check(self, ok: bool) -> E2EState:
         """Account one received frame and return the new state."""
         self.no_new_data_run = 0
-        if self.state is E2EState.NODATA and not ok:
+        if self.state is _NODATA and not ok:
             return self.state
         hist = self._hist
         hist.append(ok)
@@ -283,15 +289,16 @@ class E2EStateMachine:
             self._oks -= 1
         oks = self._oks
         errors = len(hist) - oks
-        if self.state in (E2EState.NODATA, E2EState.INIT):
+        state = self.state
+        if state is _NODATA or state is _INIT:
             if errors > self.max_error_init:
-                self.state = E2EState.INVALID
+                self.state = _INVALID
             elif oks >= self.min_ok_init:
-                self.state = E2EState.VALID
+                self.state = _VALID
             else:
-                self.state = E2EState.INIT
+                self.state = _INIT
         elif errors <= self.max_error_valid and (oks >= self.min_ok_valid or len(hist) < self.window):
-            self.state = E2EState.VALID  # the OK quota applies once the window has filled
+            self.state = _VALID  # the OK quota applies once the window has filled
         else:
-            self.state = E2EState.INVALID
+            self.state = _INVALID
         return self.state

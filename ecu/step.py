@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import ClassVar
+from typing import ClassVar, Final
 
 from dbc import values
 from dbc.codec import Codec, Decoded
@@ -38,7 +38,7 @@ from ecu.uds import Context, UdsServer
 
 RX = ("WG_Feedback", "WG_Demand", "ENG_Status", "UDS_PhysReq", "UDS_FuncReq")
 TX = ("WG_Command", "ECU_Status", "ECU_Learn", "ECU_Dtc", "ECU_RxStats", "ECU_LoopStats", "UDS_Resp")
-DIAG_RX = {"UDS_PhysReq": False, "UDS_FuncReq": True}  # diagnostic request -> functionally addressed
+DIAG_RX: Final = {"UDS_PhysReq": False, "UDS_FuncReq": True}  # diagnostic request -> functionally addressed
 RXSTATS_INDEX = {m.name: int(m) for m in values.RxStatsMessage if m is not values.RxStatsMessage.OTHER}
 RXSTATS_WRAP = 512  # ECU_RxStats counters are the counts modulo 512 (the DBC's comment of ECU_RxStats)
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import random
 from collections.abc import Mapping, Sequence
-from typing import ClassVar
+from typing import ClassVar, Final
 
 from dbc.codec import Codec, Decoded
 from dbc.errors import ConfigError
@@ -57,8 +57,8 @@ INPUTS: dict[str, dict[str, str]] = {
 
 
 STREAM_ERRORS = 3  # repeated / out-of-sequence WG_Command counters within STREAM_WINDOW_S: two senders
-STREAM_WINDOW_S = 0.02
-STREAM_QUIET_S = 0.1  # the command is trusted again after this long without such an error
+STREAM_WINDOW_S: Final = 0.02
+STREAM_QUIET_S: Final = 0.1  # the command is trusted again after this long without such an error
 
 
 class CommandStream:
