@@ -12,6 +12,7 @@ reader -- sees no difference.
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from copy import deepcopy as _deepcopy
 from typing import Any, Final, cast, final
@@ -175,6 +176,39 @@ def deliver(msg: can.Message, channel: Any, timestamp: Any, peers: list[Any], se
         copy.data = bytearray(data) if plain else _deepcopy(data)
         copy.dlc = dlc
         peer._queue.append(copy)
+
+
+@final
+class Delivery:
+    """A ``wgsim`` bus's send (:meth:`harness.buses.simbus.SimBus.send`), compiled: a copy for each
+    receiver by :func:`deliver`, stamped with ``time.time()`` unless timestamps are preserved; after
+    the bus's shutdown (``open`` false) ``CanOperationError``.  A bus port calls it directly."""
+
+    def __init__(self, bus: Any, peers: list[Any], channel: Any, preserve: bool, own: bool) -> None:
+        self.bus = bus
+        self.peers = peers
+        self.channel = channel
+        self.preserve = preserve
+        self.own = own
+        self.open = True
+
+    def __call__(self, msg: can.Message, timeout: float | None = None) -> None:
+        if not self.open:
+            raise can.CanOperationError("wgsim bus is shut down")
+        src: Any = msg
+        deliver(msg, self.channel, src.timestamp if self.preserve else time.time(), self.peers, self.bus, self.own)
+
+
+@final
+class Taker:
+    """A ``wgsim`` bus's batch read (``take_received``), compiled: :func:`take` of its queue."""
+
+    def __init__(self, queue: deque[Any], bus: Any) -> None:
+        self.queue = queue
+        self.bus = bus
+
+    def __call__(self, limit: int) -> list[Any]:
+        return take(self.queue, self.bus, limit)
 
 
 @final

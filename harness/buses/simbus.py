@@ -23,13 +23,13 @@ messages through it and through ``virtual`` and compare every attribute.
 
 from __future__ import annotations
 
-import time
 from collections import deque
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 import can
 
-from harness.buses.frames import deliver, take
+from harness.buses.frames import Delivery, Taker
 
 
 class SimBus(can.BusABC):
@@ -55,12 +55,15 @@ class SimBus(can.BusABC):
         self._peers = SimBus._channels.setdefault(self._channel_name, [])
         self._peers.append(self)
         self._open = True
+        # compiled: what send does, which a bus port calls without this class's interpreted frame
+        self.send_fast = Delivery(self, self._peers, self._channel_id, self._preserve, self._own)
+        # what up to ``limit`` calls of recv would return, without the None: the messages waiting that
+        # pass the filters, at most ``limit`` (a bus port's poll reads them in one call); compiled
+        self.take_received: Callable[[int], list[can.Message]] = Taker(self._queue, self)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        if not self._open:
-            raise can.CanOperationError("wgsim bus is shut down")
-        # as virtual: a copy per receiver, stamped now unless timestamps are preserved
-        deliver(msg, self._channel_id, msg.timestamp if self._preserve else time.time(), self._peers, self, self._own)
+        # as virtual: a copy per receiver, stamped now unless timestamps are preserved (send_fast)
+        self.send_fast(msg, timeout)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         # the hot path of every node's poll: skip BusABC's timeout loop, which
@@ -72,11 +75,6 @@ class SimBus(can.BusABC):
                 return msg
         return None
 
-    def take_received(self, limit: int) -> list[can.Message]:
-        """What up to ``limit`` calls of :meth:`recv` would return, without the ``None``: the messages
-        waiting that pass the filters, at most ``limit`` (a bus port's poll reads them in one call)."""
-        return take(self._queue, self, limit)
-
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if self._queue:
             return self._queue.popleft(), False
@@ -85,6 +83,7 @@ class SimBus(can.BusABC):
     def shutdown(self) -> None:
         if self._open:
             self._open = False
+            self.send_fast.open = False
             self._peers.remove(self)
             if not self._peers:
                 SimBus._channels.pop(self._channel_name, None)

@@ -77,6 +77,8 @@ class BusPort:
             self._sent = None
         # a bus that hands over what waits in one call (wgsim): one call per poll, not one per frame
         self._take: Callable[[int], list[can.Message]] | None = getattr(bus, "take_received", None)
+        # a bus whose send has a compiled form (wgsim's send_fast): called without an interpreted frame
+        self._send: Callable[[can.Message], None] = getattr(bus, "send_fast", None) or bus.send
 
     def poll(self, now: float | None = None) -> list[Decoded]:
         """Every usable frame waiting on the bus, in arrival order (non-blocking); ``now`` the bench time.
@@ -141,7 +143,7 @@ class BusPort:
                 del sent[next(iter(sent))]
         msg = tx_frame(now, fid, data)
         try:
-            self.bus.send(msg)
+            self._send(msg)
         except can.CanError:
             self.tx_errors += 1
         else:
