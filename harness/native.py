@@ -71,6 +71,20 @@ def extension_path(module: str, native_dir: Path) -> Path:
     return native_dir.joinpath(*module.split(".")).with_name(module.rsplit(".", 1)[-1] + ext_suffix())
 
 
+def c_source_path(module: str, root: Path = ROOT) -> Path:
+    """The ``.c`` file of the hand-written extension module ``module`` under ``root``."""
+    return root.joinpath(*module.split(".")).with_suffix(".c")
+
+
+def read_c_modules(native_dir: Path = NATIVE_DIR) -> dict[str, str]:
+    """The build's hand-written C extension modules (module -> source hash); empty when none."""
+    try:
+        manifest = json.loads((native_dir / MANIFEST).read_text())
+        return {str(k): str(v) for k, v in dict(manifest.get("c_modules", {})).items()}
+    except (OSError, ValueError, TypeError, AttributeError):
+        return {}
+
+
 def read_manifest(native_dir: Path = NATIVE_DIR) -> tuple[dict[str, str], str, str]:
     """The build's (module -> source hash, mypyc group, extension suffix); raises OSError/ValueError."""
     manifest = json.loads((native_dir / MANIFEST).read_text())
@@ -89,11 +103,16 @@ def built_modules(native_dir: Path = NATIVE_DIR) -> tuple[str, ...]:
         return ()
 
 
-def check(native_dir: Path = NATIVE_DIR, root: Path = ROOT, modules: Sequence[str] | None = None) -> tuple[bool, str]:
+def check(
+    native_dir: Path = NATIVE_DIR,
+    root: Path = ROOT,
+    modules: Sequence[str] | None = None,
+    c_modules: Sequence[str] | None = None,
+) -> tuple[bool, str]:
     """Whether the build in ``native_dir`` may be used; (usable, why not / what it is).
 
-    ``modules`` (the build script's list) must then be exactly what was
-    built; by default the manifest's own list is checked.
+    ``modules`` and ``c_modules`` (the build script's lists) must then be
+    exactly what was built; by default the manifest's own lists are checked.
     """
     manifest_path = native_dir / MANIFEST
     if not manifest_path.is_file():
@@ -109,8 +128,16 @@ def check(native_dir: Path = NATIVE_DIR, root: Path = ROOT, modules: Sequence[st
         return False, f"unreadable {manifest_path.name} ({err}); `make setup` rebuilds them"
     if suffix != ext_suffix():
         return False, f"built for another interpreter ({suffix}); `make setup` rebuilds them"
-    if modules is not None and set(built) != set(modules):
+    built_c = read_c_modules(native_dir)
+    other_py = modules is not None and set(built) != set(modules)
+    if other_py or (c_modules is not None and set(built_c) != set(c_modules)):
         return False, "built for another module list; `make setup` rebuilds them"
+    for module, digest in built_c.items():
+        src = c_source_path(module, root)
+        if not src.is_file() or source_hash(src) != digest:
+            return False, f"stale: {src.relative_to(root)} changed since the build; `make setup` rebuilds them"
+        if not extension_path(module, native_dir).is_file():
+            return False, f"incomplete build (no extension for {module}); `make setup` rebuilds them"
     for module in built:
         src = source_path(module, root)
         if not src.is_file() or source_hash(src) != built[module]:
@@ -193,7 +220,7 @@ def activate(native_dir: Path = NATIVE_DIR) -> bool:
         ok, why = False, f"{already[0]} was imported before the compiled modules were enabled"
     if ok:
         group = read_manifest(native_dir)[1]
-        paths = {m: extension_path(m, native_dir) for m in modules}
+        paths = {m: extension_path(m, native_dir) for m in (*modules, *read_c_modules(native_dir))}
         paths[f"{group}__mypyc"] = native_dir / f"{group}__mypyc{ext_suffix()}"
         finder = _NativeFinder(paths)
         _state["modules"] = modules

@@ -2,9 +2,17 @@
 
 from __future__ import annotations
 
+import gc
+import importlib
+import os
+import subprocess
+import sys
+
 import can
 import pytest
 
+from harness import native
+from harness.buses import frames
 from harness.buses.frames import SLOTS, data_frame, received_copy, tx_frame
 
 
@@ -65,3 +73,49 @@ def test_received_copy_equals_the_constructor(msg: can.Message) -> None:
     got = received_copy(msg, "wgsim-x")
     assert _slots(got) == _slots(ref)
     assert got.data is not msg.data  # a copy: the sender may reuse its buffer
+
+
+def test_the_c_helper_is_used_exactly_when_the_hot_path_is_compiled() -> None:
+    assert set(frames.MESSAGE_SLOTS) == SLOTS and len(frames.MESSAGE_SLOTS) == len(SLOTS)
+    assert (frames.MAKE is not None) == native.status().startswith("compiled")
+
+
+@pytest.mark.skipif(frames.MAKE is None, reason="the C helper runs only with the compiled hot path (make setup)")
+def test_the_c_helper_stores_new_references_and_refuses_what_it_cannot_build() -> None:
+    helper = importlib.import_module("harness.buses._msgslots")
+    marker = object()  # no interning: its count moves only by what the messages hold
+    before = sys.getrefcount(marker)
+    make = frames.MAKE
+    made = [make(marker, 1, False, False, False, marker, False, True, False, False, bytearray(), 0)]
+    made += [make(marker, 2, False, False, False, None, False, True, False, False, bytearray(), 0) for _ in range(99)]
+    assert sys.getrefcount(marker) - before == 2 + 99
+    assert made[0].timestamp is marker and made[0].channel is marker and made[1].arbitration_id == 2
+    del made
+    gc.collect()
+    assert sys.getrefcount(marker) == before
+    with pytest.raises(TypeError, match="12 bound slots"):
+        frames.MAKE(1.0, 2)
+
+    class Plain:
+        x = 1  # a class attribute, no slot
+
+    with pytest.raises(TypeError, match="not a slot"):
+        helper.bind(Plain, ("x",))
+    with pytest.raises(AttributeError):
+        helper.bind(can.Message, ("no_such_slot",))
+    # a refused bind leaves the binding as it was
+    assert _slots(data_frame(2.5, 0x120, False, bytearray(b"\x01"))) == _slots(
+        can.Message(timestamp=2.5, arbitration_id=0x120, is_extended_id=False, data=b"\x01")
+    )
+
+
+def test_the_interpreted_builders_equal_the_constructor_too() -> None:
+    """This module's tests once more with ``WGBENCH_PURE=1``: the slot sets the C helper replaces."""
+    env = {**os.environ, "WGBENCH_PURE": "1"}
+    done = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:randomly", "-p", "no:cacheprovider", __file__,
+         "-k", "not interpreted"],
+        capture_output=True, text=True, env=env, timeout=300, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout[-2000:]
+    assert " passed" in done.stdout and "failed" not in done.stdout

@@ -128,3 +128,36 @@ def test_units_and_calibrations_go_to_worker_processes_compiled_or_pure() -> Non
     n, compiled = _fresh(code).split()
     assert n == "2"
     assert compiled == str(native.check()[0])
+
+
+def test_a_hand_written_c_module_is_checked_like_the_compiled_ones(tmp_path: Path) -> None:
+    root, out, modules = _fake_build(tmp_path)
+    (root / "pkg" / "fast.c").write_text("/* C */\n")
+    ext = native.extension_path("pkg.fast", out)
+    ext.write_bytes(b"")
+    manifest = json.loads((out / native.MANIFEST).read_text())
+    manifest["c_modules"] = {"pkg.fast": hashlib.sha256(b"/* C */\n").hexdigest()}
+    (out / native.MANIFEST).write_text(json.dumps(manifest))
+    assert native.check(out, root, modules, ("pkg.fast",)) == (True, "compiled with mypyc")
+    # the build script's list of C modules changed: rebuilt
+    ok, why = native.check(out, root, modules, ())
+    assert not ok and "another module list" in why
+    (root / "pkg" / "fast.c").write_text("/* C, edited */\n")
+    ok, why = native.check(out, root, modules, ("pkg.fast",))
+    assert not ok and "stale" in why and "fast.c" in why
+    (root / "pkg" / "fast.c").write_text("/* C */\n")
+    ext.unlink()
+    ok, why = native.check(out, root, modules, ("pkg.fast",))
+    assert not ok and "no extension for pkg.fast" in why
+
+
+def test_the_build_script_lists_the_c_modules_it_builds() -> None:
+    sys.path.insert(0, str(native.ROOT / "tools"))
+    try:
+        import build_native
+    finally:
+        sys.path.remove(str(native.ROOT / "tools"))
+    assert build_native.C_MODULES == ("harness.buses._msgslots",)
+    assert all(native.c_source_path(m).is_file() for m in build_native.C_MODULES)
+    if native.status().startswith("compiled"):  # this session runs the build: the manifest has them too
+        assert set(native.read_c_modules()) == set(build_native.C_MODULES)

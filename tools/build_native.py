@@ -64,6 +64,9 @@ MODULES: tuple[str, ...] = (
     "harness.runtime.drive",
     "harness.buses.udpwire",
 )
+# hand-written C extension modules (each NAME from NAME.c), built beside them; a module that uses one
+# imports it only when compiled (dbc.fastmath.NATIVE), and its interpreted code is the reference
+C_MODULES: tuple[str, ...] = ("harness.buses._msgslots",)
 GROUP = "wgbench_native"  # mypyc's shared library: wgbench_native__mypyc
 
 
@@ -79,16 +82,20 @@ def _load_native() -> ModuleType:
 def build(native: ModuleType, out: Path, jobs: int) -> None:
     """mypyc-compile :data:`MODULES` into ``out`` and write the manifest last."""
     from mypyc.build import mypycify  # mypy is a dev dependency
-    from setuptools import Distribution
+    from setuptools import Distribution, Extension
 
     sources = [str(native.source_path(m).relative_to(ROOT)) for m in MODULES]
     hashes = {m: native.source_hash(native.source_path(m)) for m in MODULES}
+    c_hashes = {m: native.source_hash(native.c_source_path(m)) for m in C_MODULES}
     with tempfile.TemporaryDirectory(prefix="wgbench-mypyc-") as tmp:
         os.chdir(ROOT)  # mypyc names the modules from their paths
         extensions = mypycify(sources, opt_level="3", group_name=GROUP, target_dir=str(Path(tmp) / "c"))
         for ext in extensions:
             # no fused multiply-add: the compiled float arithmetic must round exactly as CPython's
             ext.extra_compile_args = [*ext.extra_compile_args, "-ffp-contract=off"]
+        for module in C_MODULES:
+            src = str(native.c_source_path(module).relative_to(ROOT))
+            extensions.append(Extension(module, [src], extra_compile_args=["-O2", "-Wall", "-Werror"]))
         # a bare Distribution: setup() would read pyproject.toml, which is not this build's business
         dist = Distribution({"name": "wgbench-native", "ext_modules": extensions})
         dist.script_args = ["-q", "build_ext", "--build-lib", str(out), "--build-temp", str(Path(tmp) / "o")]
@@ -100,6 +107,7 @@ def build(native: ModuleType, out: Path, jobs: int) -> None:
         "python": sys.version,
         "group": GROUP,
         "modules": hashes,
+        "c_modules": c_hashes,
         "built": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     (out / native.MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
@@ -113,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     native = _load_native()
     out: Path = native.NATIVE_DIR
-    usable, why = native.check(out, modules=MODULES)
+    usable, why = native.check(out, modules=MODULES, c_modules=C_MODULES)
     if usable and not args.force:
         print(f"compiled modules up to date in {out.relative_to(ROOT)}")
         return 0
@@ -130,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mypyc build failed ({type(err).__name__}: {err}); the bench runs in pure Python", file=sys.stderr)
         print(f"details: {(out / 'build-error.txt').relative_to(ROOT)}", file=sys.stderr)
         return 1 if args.strict else 0
-    usable, why = native.check(out, modules=MODULES)
+    usable, why = native.check(out, modules=MODULES, c_modules=C_MODULES)
     if not usable:  # a source changed during the build
         print(f"built, but not usable: {why}", file=sys.stderr)
         return 1 if args.strict else 0

@@ -7,10 +7,18 @@ directly costs 0.3 us.  The result is the same Message the constructor
 gives (the tests compare every slot, and that the slot set is still
 python-can's), so anything downstream -- a real interface, a logger, a
 reader -- sees no difference.
+
+Compiled, each slot set is still a generic attribute write; there the C
+helper ``harness/buses/_msgslots.c`` (built with the hot path, used only
+with it: :data:`MAKE`) stores the values at the slots' offsets, which
+python-can's class itself gives it.  The interpreted slot sets below are
+its reference: ``tests/test_frames.py`` compares both with the
+constructor's Message, in either mode.
 """
 
 from __future__ import annotations
 
+import importlib
 import math
 import time
 from collections import deque
@@ -18,6 +26,8 @@ from copy import deepcopy as _deepcopy
 from typing import Any, Final, cast, final
 
 import can
+
+from dbc.fastmath import NATIVE
 
 MAX_TIMESTAMP: Final = 4294967296.0  # s: 2**32, past every wall clock and simulated time the bench sees
 # Final: compiled code reads these as C statics, not from the module's dict
@@ -41,6 +51,40 @@ SLOTS = frozenset(
         "dlc",
     }
 )
+
+
+# the slots in the order MAKE takes their values
+MESSAGE_SLOTS: Final = (
+    "timestamp",
+    "arbitration_id",
+    "is_extended_id",
+    "is_remote_frame",
+    "is_error_frame",
+    "channel",
+    "is_fd",
+    "is_rx",
+    "bitrate_switch",
+    "error_state_indicator",
+    "data",
+    "dlc",
+)
+
+
+def slot_maker() -> Any:
+    """The C helper's ``make`` bound to ``can.Message``'s :data:`MESSAGE_SLOTS`, or None: interpreted, or
+    the helper not built or not loaded, or a ``can.Message`` whose slots are not plain object slots."""
+    if not NATIVE:
+        return None
+    try:
+        helper = importlib.import_module("harness.buses._msgslots")  # served only with the compiled modules
+        helper.bind(can.Message, MESSAGE_SLOTS)
+    except (ImportError, TypeError, ValueError, AttributeError):
+        return None
+    return helper.make
+
+
+# make(*values): a new can.Message, each of MESSAGE_SLOTS set; None: the slots are set one by one
+MAKE: Final = slot_maker()
 
 
 def well_typed(msg: object) -> bool:
@@ -94,6 +138,12 @@ def tx_frame(timestamp: float, arbitration_id: int, data: bytes | bytearray) -> 
 def data_frame(timestamp: float, arbitration_id: int, is_extended_id: bool, data: bytearray) -> can.Message:
     """``can.Message(timestamp=..., arbitration_id=..., is_extended_id=..., data=data)``: a classic data
     frame, no channel (``is_rx`` as the constructor's default)."""
+    make = MAKE
+    if make is not None:
+        made: can.Message = make(
+            timestamp, arbitration_id, is_extended_id, False, False, None, False, True, False, False, data, len(data)
+        )
+        return made
     msg: can.Message = _new(_Message)
     msg.timestamp = timestamp
     msg.arbitration_id = arbitration_id
@@ -155,6 +205,7 @@ def deliver(msg: can.Message, channel: Any, timestamp: Any, peers: list[Any], se
     data = src.data
     dlc = src.dlc
     plain = type(data) is bytearray
+    make = MAKE
     for peer in peers:
         if peer is sender:
             if not own:
@@ -162,6 +213,11 @@ def deliver(msg: can.Message, channel: Any, timestamp: Any, peers: list[Any], se
             is_rx = False
         else:
             is_rx = True
+        if make is not None:
+            peer._queue.append(
+                make(timestamp, fid, ext, remote, error, channel, fd, is_rx, brs, esi, _copy_data(data, plain), dlc)
+            )
+            continue
         copy: Any = _new(_Message)
         copy.timestamp = timestamp
         copy.arbitration_id = fid
@@ -176,6 +232,11 @@ def deliver(msg: can.Message, channel: Any, timestamp: Any, peers: list[Any], se
         copy.data = bytearray(data) if plain else _deepcopy(data)
         copy.dlc = dlc
         peer._queue.append(copy)
+
+
+def _copy_data(data: Any, plain: bool) -> Any:
+    """A receiver's own data buffer, of the sender's type."""
+    return bytearray(data) if plain else _deepcopy(data)
 
 
 @final
