@@ -163,8 +163,8 @@ class SimBench:
         lockstep = [self.nodes[name] for name in wiring.SIM_LOCKSTEP]
         others = [node for name, node in self.nodes.items() if name not in wiring.SIM_LOCKSTEP]
         period, phase = lockstep[0].period_s, lockstep[0].phase_s
-        self._drivers = [Lockstep(clock, lockstep, period, phase, name="+".join(wiring.SIM_LOCKSTEP))]
-        self._drivers += others
+        # one driver: the vehicle side at its own 10 ms deadlines from the lockstep's timers, no task of its own
+        self._drivers = [Lockstep(clock, lockstep, period, phase, name="+".join(self.nodes), others=others)]
         for driver in self._drivers:
             await driver.__aenter__()
         return self

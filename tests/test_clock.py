@@ -129,3 +129,55 @@ def test_a_transmit_only_node_leaves_what_arrives_on_its_bus(reads: bool) -> Non
     finally:
         loop.close()
     assert (step.frames, left) == ((1, 0) if reads else (0, 1))
+
+
+class _Tagged:
+    """A step that logs its name and when it ran."""
+
+    rx, tx = (), ()
+
+    def __init__(self, name: str, period_s: float, log: list[tuple[str, float]]) -> None:
+        self.name, self.period_s, self.log = name, period_s, log
+
+    def step(self, now: float, *args: object) -> list[tuple[int, bytes]]:
+        self.log.append((self.name, round(now, 9)))
+        return []
+
+
+def _two_rates(folded: bool, fast: bool, monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, float]]:
+    if not fast:
+        monkeypatch.setattr(SimEventLoop, "advance_to", lambda self, when: False)
+    log: list[tuple[str, float]] = []
+
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        c = LoopClock()
+        bus = can.Bus(interface="virtual", channel=f"two-rates-{folded}-{fast}")
+        port = BusPort(bus, default_codec(), (), ())
+        fast_node = Node(_Tagged("1ms", 0.001, log), c, port, reads=False)
+        slow_node = Node(_Tagged("10ms", 0.01, log), c, port, phase_s=0.0005, reads=False)
+        # a timer of somebody else's, between the slow node's deadlines
+        loop.call_at(0.0253, lambda: log.append(("other", round(loop.time(), 9))))
+        if folded:
+            async with Lockstep(c, [fast_node], 0.001, others=[slow_node]):
+                await asyncio.sleep(0.0401)
+        else:
+            async with Lockstep(c, [fast_node], 0.001), slow_node:
+                await asyncio.sleep(0.0401)
+        bus.shutdown()
+        monkeypatch.undo()
+
+    loop = SimEventLoop()
+    try:
+        loop.run_until_complete(main())
+    finally:
+        loop.close()
+    return log
+
+
+def test_a_node_of_its_own_rate_ticks_from_the_lockstep_as_its_own_task_would(monkeypatch: pytest.MonkeyPatch) -> None:
+    own_task = _two_rates(False, True, monkeypatch)
+    assert [t for name, t in own_task if name == "10ms"] == [0.0005, 0.0105, 0.0205, 0.0305]
+    assert len([1 for name, _ in own_task if name == "1ms"]) == 41
+    for fast in (True, False):
+        assert _two_rates(True, fast, monkeypatch) == own_task

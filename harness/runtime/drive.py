@@ -58,6 +58,8 @@ class Node:
         # a simulated host stall (:meth:`stall`): no tick before stalled_until; 0.0: none
         self.stalled_until = 0.0
         self._stalled_from = 0.0
+        # stopped (:meth:`stop`): not ticked any more, whichever driver ticks it
+        self.halted = False
 
     def stall(self, seconds: float) -> None:
         """Simulate the host not running this node for ``seconds`` from now (a process stall).
@@ -91,6 +93,7 @@ class Node:
         return self._task
 
     async def __aenter__(self) -> Node:
+        self.halted = False
         if self._task is None:
             self._task = asyncio.create_task(self._guarded(), name=self.name)
         return self
@@ -110,7 +113,9 @@ class Node:
         await self.stop()
 
     async def stop(self) -> None:
-        """Cancel the node's task and wait for it; safe to call twice."""
+        """No more ticks: the node's task is cancelled and waited for, and a driver that ticks it from its
+        own timers (a :class:`Lockstep`'s) skips it from now on; safe to call twice."""
+        self.halted = True
         task, self._task = self._task, None
         if task is None:
             return
@@ -209,6 +214,8 @@ def _tick_all(nodes: list[Node], t0: float, k: int, period_s: float, now: float)
     missed = int(lateness / period_s) if lateness >= period_s else 0
     k += missed
     for node in nodes:
+        if node.halted:
+            continue
         stats = node.loop_stats
         if node.stalled_until:  # a simulated stall: no tick until it ends, then a late one
             if now < node.stalled_until:
@@ -234,44 +241,82 @@ class Lockstep:
     what keeps simulated time fast).  The nodes' ``tick`` is the same code a
     real-time process runs with :meth:`Node.run`.  An exception in a tick
     stops the driver and is kept in :attr:`error` for the owner to raise.
+
+    ``others``: nodes of their own period and phase (the vehicle side's 10 ms
+    at +0.5 ms), ticked from the same timers at their own deadlines
+    ``t0 + phase + k * period`` as :meth:`Node.run` would tick them, without a
+    task of their own; at the same instant the lockstep's nodes go first.
     """
 
     def __init__(
-        self, clock: Clock, nodes: list[Node], period_s: float, phase_s: float = 0.0, name: str = "lockstep"
+        self,
+        clock: Clock,
+        nodes: list[Node],
+        period_s: float,
+        phase_s: float = 0.0,
+        name: str = "lockstep",
+        others: list[Node] | None = None,
     ) -> None:
         if any(n.period_s != period_s for n in nodes):
             raise ValueError("lockstep nodes must share one period")
         self.clock, self.nodes, self.period_s, self.phase_s, self.name = clock, nodes, period_s, phase_s, name
+        self.others: list[Node] = list(others or ())
         self.error: BaseException | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._handle: asyncio.TimerHandle | None = None
         self._t0 = 0.0
         self._k = 0
+        # each other node: its first deadline, its deadline index, and itself in a list of one (for _tick_all)
+        self._other_t0: list[float] = []
+        self._other_k: list[int] = []
+        self._other_lists: list[list[Node]] = [[n] for n in self.others]
 
     async def __aenter__(self) -> Lockstep:
         if self._handle is None:
             self._loop = loop = asyncio.get_running_loop()
             self._t0 = loop.time() + self.phase_s
             self._k = 0
-            self._handle = loop.call_at(self._t0, self._fire)
+            self._other_t0 = [loop.time() + n.phase_s for n in self.others]
+            self._other_k = [0] * len(self.others)
+            self._handle = loop.call_at(min([self._t0, *self._other_t0]), self._fire)
         return self
+
+    def _next_other(self) -> tuple[int, float]:
+        """The other node due first, and its deadline (-1, inf: none)."""
+        first, when = -1, math.inf
+        others, t0s, ks = self.others, self._other_t0, self._other_k
+        for i in range(len(others)):
+            due = t0s[i] + ks[i] * others[i].period_s
+            if due < when:
+                first, when = i, due
+        return first, when
 
     def _fire(self) -> None:
         loop = self._loop
         assert loop is not None  # set before the first timer is scheduled
         nodes, t0, period = self.nodes, self._t0, self.period_s
-        # on a SimEventLoop, the periods until the next other timer need no
+        # on a SimEventLoop, the deadlines until the next other timer need no
         # loop iteration each: the loop moves time on as its timer would
         advance = loop.advance_to if isinstance(loop, SimEventLoop) else None
         try:
-            self._k = _tick_all(nodes, t0, self._k, period, loop.time()) + 1
-            while advance is not None and advance(t0 + self._k * period):
-                self._k = _tick_all(nodes, t0, self._k, period, loop.time()) + 1
+            while True:
+                i, other_due = self._next_other()
+                if t0 + self._k * period <= other_due:  # the lockstep's nodes first at the same instant
+                    self._k = _tick_all(nodes, t0, self._k, period, loop.time()) + 1
+                else:
+                    node = self.others[i]
+                    self._other_k[i] = (
+                        _tick_all(self._other_lists[i], self._other_t0[i], self._other_k[i], node.period_s, loop.time())
+                        + 1
+                    )
+                due = min(t0 + self._k * period, self._next_other()[1])
+                if advance is None or not advance(due):
+                    break
         except Exception as err:  # kept for the owner; the bench stops ticking
             self.error = err
             self._handle = None
             return
-        self._handle = loop.call_at(t0 + self._k * period, self._fire)
+        self._handle = loop.call_at(due, self._fire)
 
     async def __aexit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
