@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import asyncio
 import asyncio.base_events
+from collections.abc import Coroutine
+from typing import Any, TypeVar
 
 import can
 import pytest
@@ -14,6 +16,17 @@ from harness.runtime import clock
 from harness.runtime.clock import LoopClock, SimEventLoop
 from harness.runtime.drive import Lockstep, Node
 from harness.runtime.port import BusPort
+
+T = TypeVar("T")
+
+
+def _in_sim_time(main: Coroutine[Any, Any, T]) -> T:
+    """Run ``main`` on a new simulated-time loop, closed after."""
+    loop = SimEventLoop()
+    try:
+        return loop.run_until_complete(main)
+    finally:
+        loop.close()
 
 
 class _Recorder:
@@ -50,11 +63,7 @@ def _run(fast: bool, monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, float]]
         bus.shutdown()
         monkeypatch.undo()
 
-    loop = SimEventLoop()
-    try:
-        loop.run_until_complete(main())
-    finally:
-        loop.close()
+    _in_sim_time(main())
     return log
 
 
@@ -123,11 +132,7 @@ def test_a_transmit_only_node_leaves_what_arrives_on_its_bus(reads: bool) -> Non
             bus.shutdown()
             other.shutdown()
 
-    loop = SimEventLoop()
-    try:
-        left = loop.run_until_complete(main())
-    finally:
-        loop.close()
+    left = _in_sim_time(main())
     assert (step.frames, left) == ((1, 0) if reads else (0, 1))
 
 
@@ -167,11 +172,7 @@ def _two_rates(folded: bool, fast: bool, monkeypatch: pytest.MonkeyPatch) -> lis
         bus.shutdown()
         monkeypatch.undo()
 
-    loop = SimEventLoop()
-    try:
-        loop.run_until_complete(main())
-    finally:
-        loop.close()
+    _in_sim_time(main())
     return log
 
 

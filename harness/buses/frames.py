@@ -34,25 +34,6 @@ MAX_TIMESTAMP: Final = 4294967296.0  # s: 2**32, past every wall clock and simul
 _new: Final = object.__new__
 _Message: Final = can.Message
 
-# the slots set below: the tests check this against can.Message.__slots__
-SLOTS = frozenset(
-    {
-        "timestamp",
-        "arbitration_id",
-        "is_extended_id",
-        "is_remote_frame",
-        "is_error_frame",
-        "channel",
-        "is_fd",
-        "is_rx",
-        "bitrate_switch",
-        "error_state_indicator",
-        "data",
-        "dlc",
-    }
-)
-
-
 # the slots in the order MAKE takes their values
 MESSAGE_SLOTS: Final = (
     "timestamp",
@@ -68,6 +49,8 @@ MESSAGE_SLOTS: Final = (
     "data",
     "dlc",
 )
+# the slots the builders set: the tests check this against can.Message.__slots__
+SLOTS = frozenset(MESSAGE_SLOTS)
 
 
 def slot_maker() -> Any:
