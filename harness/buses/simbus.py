@@ -54,8 +54,8 @@ class SimBus(can.BusABC):
         self.channel_info = f"wgsim in-process channel {self._channel_name!r}"
         self._peers = SimBus._channels.setdefault(self._channel_name, [])
         self._peers.append(self)
-        self._open = True
-        # compiled: what send does, which a bus port calls without this class's interpreted frame
+        # compiled: what send does, which a bus port calls without this class's interpreted frame; its
+        # ``open`` is this bus's own (false once shut down)
         self.send_fast = Delivery(self, self._peers, self._channel_id, self._preserve, self._own)
         # what up to ``limit`` calls of recv would return, without the None: the messages waiting that
         # pass the filters, at most ``limit`` (a bus port's poll reads them in one call); compiled
@@ -81,8 +81,7 @@ class SimBus(can.BusABC):
         return None, False
 
     def shutdown(self) -> None:
-        if self._open:
-            self._open = False
+        if self.send_fast.open:
             self.send_fast.open = False
             self._peers.remove(self)
             if not self._peers:

@@ -299,8 +299,8 @@ class Lockstep:
         # loop iteration each: the loop moves time on as its timer would
         advance = loop.advance_to if isinstance(loop, SimEventLoop) else None
         try:
+            i, other_due = self._next_other()  # changes only when an other node ticks
             while True:
-                i, other_due = self._next_other()
                 if t0 + self._k * period <= other_due:  # the lockstep's nodes first at the same instant
                     self._k = _tick_all(nodes, t0, self._k, period, loop.time()) + 1
                 else:
@@ -309,7 +309,8 @@ class Lockstep:
                         _tick_all(self._other_lists[i], self._other_t0[i], self._other_k[i], node.period_s, loop.time())
                         + 1
                     )
-                due = min(t0 + self._k * period, self._next_other()[1])
+                    i, other_due = self._next_other()
+                due = min(t0 + self._k * period, other_due)
                 if advance is None or not advance(due):
                     break
         except Exception as err:  # kept for the owner; the bench stops ticking
