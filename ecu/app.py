@@ -37,19 +37,22 @@ Demand_Request CLEAR_DTC clears them.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any
+from typing import Final
 
 from dbc import values
 from dbc.errors import ConfigError
 from ecu.adapt import adapt
-from ecu.autofind import AutoFind, AutoFindParams, LearnState
-from ecu.diagnostics import DiagnosticLimits, Dtc, E2EState, E2EStateMachine
+from ecu.autofind import AutoFind, LearnState
+from ecu.config import FEATURES as FEATURES
+from ecu.config import SAFE_OPEN_DUTY_PCT as SAFE_OPEN_DUTY_PCT
+from ecu.config import Calibration as Calibration
+from ecu.config import EcuConfig as EcuConfig
+from ecu.diagnostics import Dtc, E2EState, E2EStateMachine
 from ecu.electric import ElectricControllerParams
 from ecu.ident import Model
 from ecu.monitors import Monitors, Reaction
-from ecu.plantlearn import FitRunner, PlantLearn, PlantLearnParams
-from ecu.pulsation import PulsationFilter, PulsationParams
+from ecu.plantlearn import FitRunner, PlantLearn
+from ecu.pulsation import PulsationFilter
 from ecu.registry import DEFAULT_CONTROLLER, make_controller
 from ecu.security import Security
 
@@ -57,50 +60,19 @@ from ecu.security import Security
 Mode = values.StatusMode  # ECU_Status.Status_Mode
 Request = values.DemandRequest  # WG_Demand.Demand_Request
 DemandMode = values.DemandMode  # WG_Demand.Demand_Mode
-
-
-@dataclass(frozen=True)
-class Calibration:
-    """Sensor voltages at the end stops; maps voltage to position % (100 = closed)."""
-
-    v_closed: float = 0.5
-    v_open: float = 4.5
-    source: str = "nominal"  # nominal | eol | autofind
-
-    def __post_init__(self) -> None:
-        if not 0.0 < self.v_closed < self.v_open:
-            raise ConfigError("calibration: need 0 < v_closed < v_open (g decreasing)")
-
-    def position(self, voltage_v: float) -> float:
-        """Position % of a sensor voltage (inverse of g between the stops)."""
-        return 100.0 * (self.v_open - voltage_v) / (self.v_open - self.v_closed)
-
-
-# the duty that drives each actuator open: the electric motor opens above
-# 50 %; the vacuum EPC applies full vacuum (opens) at 0 %
-SAFE_OPEN_DUTY_PCT = {"electric": 65.0, "vacuum": 0.0}
-
-# the complementary features of the paper's electric wastegate (section 5)
-FEATURES = {"electric": frozenset({"autofind", "pulsation"})}
-
-
-@dataclass(frozen=True)
-class EcuConfig:
-    """What the ECU is flashed with."""
-
-    controller: str | None = None  # None: DEFAULT_CONTROLLER of the actuator
-    actuator: str = "electric"
-    controller_params: Any = None
-    calibration: Calibration = Calibration()
-    feedback_timeout_s: float = 0.02  # 20 feedback periods
-    safe_open_duty_pct: float | None = None  # drive towards open without feedback; None: SAFE_OPEN_DUTY_PCT
-    limits: DiagnosticLimits = field(default_factory=DiagnosticLimits)
-    autofind: AutoFindParams = field(default_factory=AutoFindParams)
-    autofind_at_start: bool = False  # learn the stops before anything else (nothing stored yet)
-    pulsation: PulsationParams | None = field(default_factory=PulsationParams)  # None: no filter
-    authenticated: bool = False  # the bench uses a key: the actuator drops forged WG_Command itself (ecu.security)
-    plant_learn: PlantLearnParams = field(default_factory=PlantLearnParams)
-    plant: Model | None = None  # the motor model learned on this unit (non-volatile memory); None: not learned
+# what the 1 kHz sample compares with, as constants: compiled, each is a C static (an enum
+# member otherwise costs a lookup of its class in the module and of itself in the class)
+_INIT: Final = Mode.INIT
+_STANDBY: Final = Mode.STANDBY
+_POSITION_CONTROL: Final = Mode.POSITION_CONTROL
+_OPEN_LOOP: Final = Mode.OPEN_LOOP
+_SAFE_STATE: Final = Mode.SAFE_STATE
+_DEMAND_POSITION: Final = DemandMode.POSITION
+_DEMAND_OPEN_LOOP: Final = DemandMode.OPEN_LOOP
+_DEMAND_MODES: Final = {int(m): m for m in DemandMode}
+_DRIVE_OPEN: Final = Reaction.DRIVE_OPEN
+_DEENERGISE: Final = Reaction.DEENERGISE
+_BOOST_LIMIT: Final = Reaction.BOOST_LIMIT
 
 
 class EcuApp:
@@ -186,7 +158,7 @@ class EcuApp:
             e2e.no_new_data()  # counted apart: the feedback timeout supervises it in time
 
     def on_demand(self, t: float, mode: int, position_pct: float, request: int, duty_pct: float) -> None:
-        self.demand_mode = DemandMode(mode)
+        self.demand_mode = _DEMAND_MODES[mode] if mode in _DEMAND_MODES else DemandMode(mode)  # raises on others
         self.demand_pct = position_pct
         self.request = request
         self.demand_duty_pct = duty_pct
@@ -239,7 +211,7 @@ class EcuApp:
             self.e2e.state,
             self.t_engine is not None and t - self.t_engine <= lim.engine_timeout_s,
             self.t_engine is not None,
-            self.mode is Mode.POSITION_CONTROL,
+            self.mode is _POSITION_CONTROL,
             self.demand_pct,
             measured,
             self.duty_pct,
@@ -253,19 +225,19 @@ class EcuApp:
         if self.security.safe_state and reaction < self._intrusion_reaction:
             self.reaction = reaction = self._intrusion_reaction
         if self.voltage_v is None:
-            return self._output(Mode.INIT, False, 50.0)
+            return self._output(_INIT, False, 50.0)
         self._filter(t, self.voltage_v)
-        if reaction >= Reaction.DRIVE_OPEN or not fresh:
+        if reaction >= _DRIVE_OPEN or not fresh:
             if self.autofind is not None:
                 self._end_autofind(t, "safe state (a fault, or feedback lost) during the find")
             if self.plant_learn is not None:
                 self._end_plant_learn(t, "safe state (a fault, or feedback lost) during the plant learning")
             elif self._plant_pending:  # asked for in a safe state: refused, not left waiting
                 self._plant_pending, self.plant_reason = False, "refused: the ECU is in a safe state"
-        if reaction is Reaction.DEENERGISE:
-            return self._output(Mode.SAFE_STATE, False, 50.0)
-        if reaction is Reaction.DRIVE_OPEN or not fresh:
-            return self._output(Mode.SAFE_STATE, True, self.safe_open_duty_pct)
+        if reaction is _DEENERGISE:
+            return self._output(_SAFE_STATE, False, 50.0)
+        if reaction is _DRIVE_OPEN or not fresh:
+            return self._output(_SAFE_STATE, True, self.safe_open_duty_pct)
         return self._control(t, measured)
 
     def _filter(self, t: float, voltage_v: float) -> None:
@@ -294,16 +266,16 @@ class EcuApp:
         if self._plant_pending or self.plant_learn is not None:
             return self._plant_step(t, raw, measured)
         ctl = self.controller
-        if self.demand_mode is DemandMode.POSITION:
-            if self.mode is not Mode.POSITION_CONTROL:
+        if self.demand_mode is _DEMAND_POSITION:
+            if self.mode is not _POSITION_CONTROL:
                 ctl.reset(measured)
             duty = ctl.step(measured, self.demand_pct)
             self.position_pct = ctl.x2
-            return self._output(Mode.POSITION_CONTROL, True, duty)
-        if self.demand_mode is DemandMode.OPEN_LOOP:
+            return self._output(_POSITION_CONTROL, True, duty)
+        if self.demand_mode is _DEMAND_OPEN_LOOP:
             ctl.hold_open_loop(self.demand_duty_pct, measured)
-            return self._output(Mode.OPEN_LOOP, True, self.demand_duty_pct)
-        return self._output(Mode.STANDBY, False, 50.0)
+            return self._output(_OPEN_LOOP, True, self.demand_duty_pct)
+        return self._output(_STANDBY, False, 50.0)
 
     def _autofind_step(self, t: float) -> tuple[bool, float]:
         """One sample of the end-stop find; the calibration changes when it is done."""
@@ -407,7 +379,7 @@ class EcuApp:
     @property
     def boost_limit(self) -> bool:
         """Whether the engine is asked to limit boost (any safe state or a BOOST_LIMIT fault)."""
-        return self.reaction >= Reaction.BOOST_LIMIT or self.mode is Mode.SAFE_STATE
+        return self.reaction >= _BOOST_LIMIT or self.mode is _SAFE_STATE
 
     @property
     def e2e_state(self) -> E2EState:
@@ -417,4 +389,4 @@ class EcuApp:
     @property
     def speed_pct_s(self) -> float:
         """Observer speed estimate (0 outside position control)."""
-        return self.controller.x1 if self.mode is Mode.POSITION_CONTROL else 0.0
+        return self.controller.x1 if self.mode is _POSITION_CONTROL else 0.0

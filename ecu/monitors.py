@@ -28,7 +28,7 @@ reactions is the safety concept:
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from typing import final
 
 from ecu.diagnostics import CONFIRMED, DiagnosticLimits, Dtc, DtcId, E2EState, Snapshot
 
@@ -73,25 +73,48 @@ REACTIONS: dict[str, dict[DtcId, Reaction]] = {
 }
 
 
-@dataclass
+@final
 class Inputs:
-    """What the monitors look at in one sample."""
+    """What the monitors look at in one sample.
 
-    voltage_v: float | None  # latest valid sensor voltage, None before any
-    feedback_fresh: bool
-    e2e_state: E2EState
-    engine_fresh: bool
-    engine_expected: bool  # ENG_Status has been seen at least once
-    controlling: bool  # closed-loop position control is active
-    demand_pct: float
-    position_pct: float
-    duty_pct: float
-    motor_fault: bool
-    overtemp: bool
-    learn_failed: bool
-    engine_rpm: float = 0.0  # for the freeze frame
-    feedback_overdue: bool = False  # no WG_Feedback for DiagnosticLimits.feedback_pending_s
-    loop_gap_s: float = 0.0  # time since the ECU's previous sample (its own loop's watchdog)
+    A plain class with its own ``__init__`` (a dataclass's generated one is
+    interpreted even when this module is compiled, and one is built for
+    every sample that is not quiet).
+    """
+
+    def __init__(
+        self,
+        voltage_v: float | None,  # latest valid sensor voltage, None before any
+        feedback_fresh: bool,
+        e2e_state: E2EState,
+        engine_fresh: bool,
+        engine_expected: bool,  # ENG_Status has been seen at least once
+        controlling: bool,  # closed-loop position control is active
+        demand_pct: float,
+        position_pct: float,
+        duty_pct: float,
+        motor_fault: bool,
+        overtemp: bool,
+        learn_failed: bool,
+        engine_rpm: float = 0.0,  # for the freeze frame
+        feedback_overdue: bool = False,  # no WG_Feedback for DiagnosticLimits.feedback_pending_s
+        loop_gap_s: float = 0.0,  # time since the ECU's previous sample (its own loop's watchdog)
+    ) -> None:
+        self.voltage_v = voltage_v
+        self.feedback_fresh = feedback_fresh
+        self.e2e_state = e2e_state
+        self.engine_fresh = engine_fresh
+        self.engine_expected = engine_expected
+        self.controlling = controlling
+        self.demand_pct = demand_pct
+        self.position_pct = position_pct
+        self.duty_pct = duty_pct
+        self.motor_fault = motor_fault
+        self.overtemp = overtemp
+        self.learn_failed = learn_failed
+        self.engine_rpm = engine_rpm
+        self.feedback_overdue = feedback_overdue
+        self.loop_gap_s = loop_gap_s
 
 
 class Monitors:

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+import inspect
 import itertools
 import random
-from dataclasses import fields
 
 import pytest
 
@@ -198,6 +198,10 @@ def _random_inputs(rng: random.Random) -> Inputs:
     )
 
 
+# Inputs' fields, in the order Monitors.sample_values takes them as arguments
+INPUT_FIELDS = tuple(inspect.signature(Inputs).parameters)
+
+
 @pytest.mark.parametrize(("actuator", "seed"), [("electric", 1), ("electric", 2), ("vacuum", 3)])
 def test_sample_values_matches_sample(actuator: str, seed: int) -> None:
     """The 1 kHz entry point (with its shortcut while all is well) against the full evaluation."""
@@ -212,7 +216,7 @@ def test_sample_values_matches_sample(actuator: str, seed: int) -> None:
         for _ in range(rng.choice([1, 5, 20, 60, 400])):
             t = k * 1e-3
             k += 1
-            assert fast.sample_values(t, *[getattr(x, f.name) for f in fields(x)]) is ref.sample(t, x)
+            assert fast.sample_values(t, *[getattr(x, name) for name in INPUT_FIELDS]) is ref.sample(t, x)
             assert [d.id for d in fast.changed] == [d.id for d in ref.changed]
             fast.changed.clear()
             ref.changed.clear()

@@ -55,6 +55,7 @@ MODULES: tuple[str, ...] = (
     "ecu.diagnostics",
     "ecu.security",
     "ecu.monitors",
+    "ecu.config",
     "ecu.app",
     "ecu.step",
     "harness.runtime.stats",
@@ -62,6 +63,7 @@ MODULES: tuple[str, ...] = (
     "harness.runtime.rx",
     "harness.runtime.port",
     "harness.runtime.drive",
+    "harness.nodes.vehicle",
     "harness.buses.udpwire",
 )
 # hand-written C extension modules (each NAME from NAME.c), built beside them; a module that uses one

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import ClassVar, Final
 
 from dbc.codec import Codec, Decoded
 from dbc.errors import ConfigError
@@ -22,7 +23,7 @@ from dbc.rxstats import RxStats
 from dbc.step import Frame, LoopView, Transmitter, due
 from dbc.values import DemandMode, DemandRequest, FaultAction, FaultId, FaultMode
 
-RX = (
+RX: Final = (
     "ECU_Status",
     "ECU_Learn",
     "ECU_Dtc",
@@ -34,18 +35,18 @@ RX = (
     "HIL_FaultStatus",
     "ACT_LoopStats",
 )
-TX = ("WG_Demand", "HIL_EngineCmd", "HIL_FaultInject", "HIL_FaultAuth")
+TX: Final = ("WG_Demand", "HIL_EngineCmd", "HIL_FaultInject", "HIL_FaultAuth")
 # HIL_FaultAuth as the step queues it: the sender's SecOC writes link, freshness and MAC at transmission
-AUTH_SLOT = {"FaultAuth_Link": 0, "FaultAuth_Freshness": 0, "FaultAuth_Mac": 0}
+AUTH_SLOT: Final = {"FaultAuth_Link": 0, "FaultAuth_Freshness": 0, "FaultAuth_Mac": 0}
 
 
 class VehicleStep:
     """Vehicle side: demand, engine operating point, fault requests; decoded frames in, frames out."""
 
-    name = "vehicle"
-    period_s = 0.01
-    rx = RX
-    tx = TX
+    name: ClassVar[str] = "vehicle"
+    period_s: ClassVar[float] = 0.01
+    rx: ClassVar[tuple[str, ...]] = RX
+    tx: ClassVar[tuple[str, ...]] = TX
 
     def __init__(self, codec: Codec, authenticated: bool = False) -> None:
         self.out = Transmitter(codec, TX)
