@@ -73,6 +73,10 @@ _DEMAND_MODES: Final = {int(m): m for m in DemandMode}
 _DRIVE_OPEN: Final = Reaction.DRIVE_OPEN
 _DEENERGISE: Final = Reaction.DEENERGISE
 _BOOST_LIMIT: Final = Reaction.BOOST_LIMIT
+_CLEAR_DTC: Final = Request.CLEAR_DTC
+_RESET_STATS: Final = Request.RESET_STATS
+_AUTOFIND: Final = Request.AUTOFIND
+_PLANT_LEARN: Final = Request.PLANT_LEARN
 
 
 class EcuApp:
@@ -162,13 +166,13 @@ class EcuApp:
         self.demand_pct = position_pct
         self.request = request
         self.demand_duty_pct = duty_pct
-        if request == Request.CLEAR_DTC:
+        if request == _CLEAR_DTC:
             self.clear_dtcs()
-        elif request == Request.RESET_STATS:
+        elif request == _RESET_STATS:
             self.reset_stats = True
-        elif request == Request.AUTOFIND and self._can_autofind and self.autofind is None:
+        elif request == _AUTOFIND and self._can_autofind and self.autofind is None:
             self._autofind_pending = True
-        elif request == Request.PLANT_LEARN:
+        elif request == _PLANT_LEARN:
             self.request_plant_learn()
 
     def clear_dtcs(self) -> None:

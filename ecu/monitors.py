@@ -28,9 +28,25 @@ reactions is the safety concept:
 from __future__ import annotations
 
 import enum
-from typing import final
+from typing import Final, final
 
 from ecu.diagnostics import CONFIRMED, DiagnosticLimits, Dtc, DtcId, E2EState, Snapshot
+
+# the IDs and states each sample reads, as constants: compiled, each is a C static (an enum member
+# otherwise costs a lookup of its class in the module and of itself in the class)
+_SENSOR_RANGE_LOW: Final = DtcId.SENSOR_RANGE_LOW
+_SENSOR_RANGE_HIGH: Final = DtcId.SENSOR_RANGE_HIGH
+_FEEDBACK_TIMEOUT: Final = DtcId.FEEDBACK_TIMEOUT
+_FEEDBACK_E2E: Final = DtcId.FEEDBACK_E2E
+_ENGINE_SPEED_LOST: Final = DtcId.ENGINE_SPEED_LOST
+_ACTUATOR_FAULT: Final = DtcId.ACTUATOR_FAULT
+_ACTUATOR_OVERTEMP: Final = DtcId.ACTUATOR_OVERTEMP
+_ENDSTOP_LEARN_FAILED: Final = DtcId.ENDSTOP_LEARN_FAILED
+_ECU_WATCHDOG: Final = DtcId.ECU_WATCHDOG
+_POSITION_PLAUSIBILITY: Final = DtcId.POSITION_PLAUSIBILITY
+_VACUUM_LOW: Final = DtcId.VACUUM_LOW
+_E2E_NODATA: Final = E2EState.NODATA
+_E2E_INVALID: Final = E2EState.INVALID
 
 
 class Reaction(enum.IntEnum):
@@ -196,7 +212,7 @@ class Monitors:
                         or overtemp
                     )
                 )
-                or e2e_state is E2EState.INVALID
+                or e2e_state is _E2E_INVALID
                 or (engine_expected and not engine_fresh)
                 or learn_failed
                 or loop_gap_s > lim.watchdog_pending_s
@@ -241,23 +257,23 @@ class Monitors:
         low = (v < lim.sensor_low_v) if in_range_known and v is not None else None
         high = (v > lim.sensor_high_v) if in_range_known and v is not None else None
         results = (
-            (DtcId.SENSOR_RANGE_LOW, low, True),
-            (DtcId.SENSOR_RANGE_HIGH, high, True),
+            (_SENSOR_RANGE_LOW, low, True),
+            (_SENSOR_RANGE_HIGH, high, True),
             (
-                DtcId.FEEDBACK_TIMEOUT,
+                _FEEDBACK_TIMEOUT,
                 (x.feedback_overdue or not x.feedback_fresh) if seen else None,
                 not x.feedback_fresh,
             ),
             (
-                DtcId.FEEDBACK_E2E,
-                None if x.e2e_state is E2EState.NODATA else x.e2e_state is E2EState.INVALID,
+                _FEEDBACK_E2E,
+                None if x.e2e_state is _E2E_NODATA else x.e2e_state is _E2E_INVALID,
                 True,
             ),
-            (DtcId.ENGINE_SPEED_LOST, (not x.engine_fresh) if x.engine_expected else None, True),
-            (DtcId.ACTUATOR_FAULT, x.motor_fault if seen else None, True),
-            (DtcId.ACTUATOR_OVERTEMP, x.overtemp if seen else None, True),
-            (DtcId.ENDSTOP_LEARN_FAILED, x.learn_failed, True),
-            (DtcId.ECU_WATCHDOG, gap > lim.watchdog_pending_s, gap > lim.watchdog_s),
+            (_ENGINE_SPEED_LOST, (not x.engine_fresh) if x.engine_expected else None, True),
+            (_ACTUATOR_FAULT, x.motor_fault if seen else None, True),
+            (_ACTUATOR_OVERTEMP, x.overtemp if seen else None, True),
+            (_ENDSTOP_LEARN_FAILED, x.learn_failed, True),
+            (_ECU_WATCHDOG, gap > lim.watchdog_pending_s, gap > lim.watchdog_s),
         )
         changed = False
         for dtc_id, failed, confirm in results:
@@ -278,8 +294,8 @@ class Monitors:
         # has lost its vacuum: that is VACUUM_LOW, not a position fault
         no_vacuum = self.actuator == "vacuum" and x.duty_pct <= 5.0 and tracking is True
         for dtc_id, failed in (
-            (DtcId.POSITION_PLAUSIBILITY, None if no_vacuum else tracking),
-            (DtcId.VACUUM_LOW, True if no_vacuum else (False if tracking is False else None)),
+            (_POSITION_PLAUSIBILITY, None if no_vacuum else tracking),
+            (_VACUUM_LOW, True if no_vacuum else (False if tracking is False else None)),
         ):
             dtc = d[dtc_id]
             if dtc.report(t, failed):
@@ -304,7 +320,7 @@ class Monitors:
 
     def _sensor_suspect(self) -> bool:
         d = self.dtcs
-        return d[DtcId.SENSOR_RANGE_LOW].failed or d[DtcId.SENSOR_RANGE_HIGH].failed
+        return d[_SENSOR_RANGE_LOW].failed or d[_SENSOR_RANGE_HIGH].failed
 
     @property
     def any_active(self) -> bool:

@@ -29,10 +29,16 @@ so a bench without an attacker publishes what it did before.
 
 from __future__ import annotations
 
+from typing import Final
+
 from dbc import values
 from ecu.diagnostics import FAILED_SINCE_CLEAR, Dtc
 
 DtcId = values.DtcIndex
+
+# the IDs each sample reads, as constants (compiled: C statics, no enum lookups)
+_COMMAND_INTRUSION: Final = DtcId.COMMAND_INTRUSION
+_AUTH_FAILED: Final = DtcId.AUTH_FAILED
 
 HEAL_SAMPLES = 1000  # AUTH_FAILED heals after 1 s without a failure; COMMAND_INTRUSION only by a clear
 
@@ -54,7 +60,7 @@ class Security:
 
     def sample(self, t: float, foreign_command: int, foreign_other: int, auth_failed: int) -> None:
         """This sample's foreign frames (on WG_Command, on the other own IDs) and MAC failures."""
-        intrusion = self.dtcs[DtcId.COMMAND_INTRUSION]
+        intrusion = self.dtcs[_COMMAND_INTRUSION]
         if foreign_command or foreign_other:
             self.foreign_frames += foreign_command + foreign_other
             if self.first_t is None:
@@ -62,7 +68,7 @@ class Security:
             if foreign_command:
                 self.command_masquerade = True
             self._report(intrusion, t, True)
-        auth = self.dtcs[DtcId.AUTH_FAILED]
+        auth = self.dtcs[_AUTH_FAILED]
         if auth_failed:
             self.auth_failures += auth_failed
             self._report(auth, t, True)
@@ -81,7 +87,7 @@ class Security:
     @property
     def intrusion(self) -> bool:
         """ECU_Status.Status_Intrusion: a foreign frame on an own ID since the last clear."""
-        return bool(self.dtcs[DtcId.COMMAND_INTRUSION].status & FAILED_SINCE_CLEAR)
+        return bool(self.dtcs[_COMMAND_INTRUSION].status & FAILED_SINCE_CLEAR)
 
     def reported(self) -> list[Dtc]:
         """The DTCs that join ECU_Dtc's round robin: those failed since the last clear."""
