@@ -109,6 +109,55 @@ def test_the_c_helper_stores_new_references_and_refuses_what_it_cannot_build() -
     )
 
 
+def test_the_slot_indices_follow_the_slot_order() -> None:
+    names = {getattr(frames, f"F_{name.upper()}"): name for name in frames.MESSAGE_SLOTS}
+    assert [names[i] for i in range(len(frames.MESSAGE_SLOTS))] == list(frames.MESSAGE_SLOTS)
+
+
+class _SubMessage(can.Message):
+    __slots__ = ()
+
+
+def _unset() -> can.Message:
+    msg: can.Message = object.__new__(can.Message)  # no slot set
+    return msg
+
+
+READ_CASES = [
+    *SENT,
+    data_frame(2.5, 0x120, False, bytearray(b"\x01")),
+    _unset(),
+    _SubMessage(arbitration_id=1),
+    object(),
+]
+
+
+@pytest.mark.parametrize("msg", READ_CASES, ids=["std", "ext", "remote", "error", "fd", "built", "unset", "sub", "obj"])
+def test_reading_the_slots_gives_each_attribute_of_a_plain_message_and_nothing_else(msg: object) -> None:
+    got = frames.read_slots(msg)
+    if type(msg) is can.Message and all(hasattr(msg, name) for name in frames.MESSAGE_SLOTS):
+        assert got == tuple(getattr(msg, name) for name in frames.MESSAGE_SLOTS)
+        assert all(a is getattr(msg, n) for a, n in zip(got, frames.MESSAGE_SLOTS, strict=True))
+    else:
+        assert got is None  # a subclass, another object, an unset slot: each reader reads attributes itself
+    if frames.READ is not None:  # the C helper gives the same
+        fast = frames.READ(msg)
+        assert fast == got and (fast is None or all(a is b for a, b in zip(fast, got or (), strict=True)))
+
+
+@pytest.mark.skipif(frames.READ is None, reason="the C helper runs only with the compiled hot path (make setup)")
+def test_the_c_read_holds_new_references_and_lets_them_go() -> None:
+    marker = object()
+    msg = frames.MAKE(marker, 1, False, False, False, marker, False, True, False, False, bytearray(), 0)
+    before = sys.getrefcount(marker)
+    reads = [frames.READ(msg) for _ in range(50)]
+    assert sys.getrefcount(marker) - before == 2 * 50
+    assert reads[0][frames.F_TIMESTAMP] is marker and reads[0][frames.F_CHANNEL] is marker
+    del reads
+    gc.collect()
+    assert sys.getrefcount(marker) == before
+
+
 def test_the_interpreted_builders_equal_the_constructor_too() -> None:
     """This module's tests once more with ``WGBENCH_PURE=1``: the slot sets the C helper replaces."""
     env = {**os.environ, "WGBENCH_PURE": "1"}

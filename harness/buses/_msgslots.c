@@ -4,8 +4,10 @@
  * of cls's layout, writable) and keeps their offsets; make(v0, ..., vn-1) then allocates an
  * instance of cls as object.__new__(cls) does (tp_alloc: zeroed, GC-tracked) and stores each value
  * in its slot, a new reference each.  No __init__ runs, as in the Python reference, which sets the
- * same slots with setattr.  tests/test_frames.py compares the two slot by slot and counts
- * references.
+ * same slots with setattr.  read(msg) gives the values of the bound slots of a message of exactly
+ * the bound class, in bind's order, as one tuple (None for any other object, or while a slot is
+ * unset): what getattr of each gives, without a generic attribute lookup each.
+ * tests/test_frames.py compares them with the Python reference slot by slot and counts references.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -90,10 +92,36 @@ msgslots_make(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
     return obj;
 }
 
+static PyObject *
+msgslots_read(PyObject *module, PyObject *msg)
+{
+    if (bound_type == NULL || Py_TYPE(msg) != bound_type) {
+        Py_RETURN_NONE; /* a subclass may define its own attributes: the caller reads them itself */
+    }
+    char *base = (char *)msg;
+    for (Py_ssize_t i = 0; i < n_slots; i++) {
+        if (*(PyObject **)(base + offsets[i]) == NULL) {
+            Py_RETURN_NONE; /* an unset slot: getattr would raise AttributeError */
+        }
+    }
+    PyObject *out = PyTuple_New(n_slots);
+    if (out == NULL) {
+        return NULL;
+    }
+    for (Py_ssize_t i = 0; i < n_slots; i++) {
+        PyObject *value = *(PyObject **)(base + offsets[i]);
+        Py_INCREF(value);
+        PyTuple_SET_ITEM(out, i, value);
+    }
+    return out;
+}
+
 static PyMethodDef msgslots_methods[] = {
     {"bind", msgslots_bind, METH_VARARGS, "bind(cls, names): the slots make() sets, in this order."},
     {"make", (PyCFunction)(void (*)(void))msgslots_make, METH_FASTCALL,
      "make(*values): a new instance of the bound class, each value in its slot; no __init__."},
+    {"read", msgslots_read, METH_O,
+     "read(obj): the bound slots' values of an instance of exactly the bound class, in order; else None."},
     {NULL, NULL, 0, NULL},
 };
 

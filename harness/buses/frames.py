@@ -53,9 +53,24 @@ MESSAGE_SLOTS: Final = (
 SLOTS = frozenset(MESSAGE_SLOTS)
 
 
-def slot_maker() -> Any:
-    """The C helper's ``make`` bound to ``can.Message``'s :data:`MESSAGE_SLOTS`, or None: interpreted, or
-    the helper not built or not loaded, or a ``can.Message`` whose slots are not plain object slots."""
+# where each slot's value is in what READ gives (MESSAGE_SLOTS' order: the tests check it)
+F_TIMESTAMP: Final = 0
+F_ARBITRATION_ID: Final = 1
+F_IS_EXTENDED_ID: Final = 2
+F_IS_REMOTE_FRAME: Final = 3
+F_IS_ERROR_FRAME: Final = 4
+F_CHANNEL: Final = 5
+F_IS_FD: Final = 6
+F_IS_RX: Final = 7
+F_BITRATE_SWITCH: Final = 8
+F_ERROR_STATE_INDICATOR: Final = 9
+F_DATA: Final = 10
+F_DLC: Final = 11
+
+
+def slot_helper() -> Any:
+    """The C helper bound to ``can.Message``'s :data:`MESSAGE_SLOTS`, or None: interpreted, or the
+    helper not built or not loaded, or a ``can.Message`` whose slots are not plain object slots."""
     if not NATIVE:
         return None
     try:
@@ -63,11 +78,25 @@ def slot_maker() -> Any:
         helper.bind(can.Message, MESSAGE_SLOTS)
     except (ImportError, TypeError, ValueError, AttributeError):
         return None
-    return helper.make
+    return helper
 
 
+def read_slots(msg: object) -> tuple[Any, ...] | None:
+    """The values of :data:`MESSAGE_SLOTS` of a message of exactly ``can.Message``'s class, in order;
+    None for any other object or while a slot is unset.  The reference of the C helper's ``read``."""
+    if type(msg) is not can.Message:
+        return None
+    try:
+        return tuple([getattr(msg, name) for name in MESSAGE_SLOTS])
+    except AttributeError:
+        return None
+
+
+_HELPER: Final = slot_helper()
 # make(*values): a new can.Message, each of MESSAGE_SLOTS set; None: the slots are set one by one
-MAKE: Final = slot_maker()
+MAKE: Final = _HELPER.make if _HELPER is not None else None
+# read(msg): read_slots(msg) in one C call; None: each reader takes the attributes it needs itself
+READ: Final = _HELPER.read if _HELPER is not None else None
 
 
 def well_typed(msg: object) -> bool:
@@ -178,15 +207,28 @@ def deliver(msg: can.Message, channel: Any, timestamp: Any, peers: list[Any], se
     never raises here (the receivers check, :func:`well_typed`).
     """
     src: Any = msg
-    fid = src.arbitration_id
-    ext = src.is_extended_id
-    remote = src.is_remote_frame
-    error = src.is_error_frame
-    fd = src.is_fd
-    brs = src.bitrate_switch
-    esi = src.error_state_indicator
-    data = src.data
-    dlc = src.dlc
+    read = READ
+    slots: tuple[Any, ...] | None = read(msg) if read is not None else None
+    if slots is not None:  # a python-can Message's slots in one read (compiled)
+        fid = slots[F_ARBITRATION_ID]
+        ext = slots[F_IS_EXTENDED_ID]
+        remote = slots[F_IS_REMOTE_FRAME]
+        error = slots[F_IS_ERROR_FRAME]
+        fd = slots[F_IS_FD]
+        brs = slots[F_BITRATE_SWITCH]
+        esi = slots[F_ERROR_STATE_INDICATOR]
+        data = slots[F_DATA]
+        dlc = slots[F_DLC]
+    else:
+        fid = src.arbitration_id
+        ext = src.is_extended_id
+        remote = src.is_remote_frame
+        error = src.is_error_frame
+        fd = src.is_fd
+        brs = src.bitrate_switch
+        esi = src.error_state_indicator
+        data = src.data
+        dlc = src.dlc
     plain = type(data) is bytearray
     make = MAKE
     for peer in peers:
@@ -268,6 +310,11 @@ class KeepFrames:
         self.frames = frames
 
     def __call__(self, msg: can.Message) -> None:
+        read = READ
+        slots: tuple[Any, ...] | None = read(msg) if read is not None else None
+        if slots is not None:  # a python-can Message's slots in one read (compiled)
+            self.frames.append((slots[F_TIMESTAMP], slots[F_ARBITRATION_ID], bytes(slots[F_DATA])))
+            return
         src: Any = msg
         self.frames.append((src.timestamp, src.arbitration_id, bytes(src.data)))
 

@@ -79,9 +79,8 @@ class Node:
         """One period: poll the port, run the step, send what it returned.  Does not block."""
         port = self.port
         frames = self.step.step(now, self.k, port.poll(now) if self.reads else [], port.stats, self.loop_stats)
-        send = port.send_frame
         for fid, data in frames:
-            send(fid, data, now)
+            port.send_frame(fid, data, now)  # called, not bound: compiled, a direct call
 
     async def run(self) -> None:
         """Tick on absolute deadlines until cancelled."""

@@ -16,6 +16,16 @@ import can
 from dbc.codec import Decoded
 from dbc.e2e import E2EStatus
 from dbc.rxstats import RxStats
+from harness.buses.frames import (
+    F_ARBITRATION_ID,
+    F_DATA,
+    F_IS_ERROR_FRAME,
+    F_IS_EXTENDED_ID,
+    F_IS_FD,
+    F_IS_REMOTE_FRAME,
+    F_IS_RX,
+    READ,
+)
 
 
 class FrameDecoder(Protocol):
@@ -64,12 +74,13 @@ def drain(
     every count are the same as through ``recv``.
     """
     out: list[Decoded] = []
-    recv = bus.recv
     decode = receiver.decode
     wanted = receiver.frame_ids
     counters = stats.per_message
     ok = E2EStatus.OK
     batch = take(max_frames) if take is not None else None
+    read = READ
+    recv = bus.recv if batch is None else None  # the bus's one read when it has no batch read
     taken = 0
     for _ in range(max_frames):
         if batch is not None:
@@ -78,6 +89,7 @@ def drain(
             msg = batch[taken]
             taken += 1
         else:
+            assert recv is not None  # batch is None
             try:
                 got = recv(0.0)
             except can.CanError:
@@ -86,13 +98,22 @@ def drain(
             if got is None:
                 return out
             msg = got
-        # read untyped (see above), and checked
-        fid_obj: object = getattr(msg, "arbitration_id")  # noqa: B009
-        data: object = getattr(msg, "data")  # noqa: B009
-        err: object = getattr(msg, "is_error_frame")  # noqa: B009
-        remote: object = getattr(msg, "is_remote_frame")  # noqa: B009
-        ext: object = getattr(msg, "is_extended_id")  # noqa: B009
-        fd: object = getattr(msg, "is_fd")  # noqa: B009
+        # read untyped (see above), and checked; a python-can Message's slots in one read when compiled
+        slots: tuple[object, ...] | None = read(msg) if read is not None else None
+        if slots is not None:
+            fid_obj: object = slots[F_ARBITRATION_ID]
+            data: object = slots[F_DATA]
+            err: object = slots[F_IS_ERROR_FRAME]
+            remote: object = slots[F_IS_REMOTE_FRAME]
+            ext: object = slots[F_IS_EXTENDED_ID]
+            fd: object = slots[F_IS_FD]
+        else:
+            fid_obj = getattr(msg, "arbitration_id")  # noqa: B009
+            data = getattr(msg, "data")  # noqa: B009
+            err = getattr(msg, "is_error_frame")  # noqa: B009
+            remote = getattr(msg, "is_remote_frame")  # noqa: B009
+            ext = getattr(msg, "is_extended_id")  # noqa: B009
+            fd = getattr(msg, "is_fd")  # noqa: B009
         if (
             type(fid_obj) is not int
             or (type(data) is not bytearray and type(data) is not bytes)
@@ -113,7 +134,7 @@ def drain(
             continue
         fid = cast(int, fid_obj)
         if fid in own_ids:
-            if getattr(msg, "is_rx") is False:  # noqa: B009
+            if (slots[F_IS_RX] if slots is not None else getattr(msg, "is_rx")) is False:  # noqa: B009
                 stats.own_echo += 1
                 continue
             if sent is not None:
