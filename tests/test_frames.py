@@ -158,6 +158,29 @@ def test_the_c_read_holds_new_references_and_lets_them_go() -> None:
     assert sys.getrefcount(marker) == before
 
 
+class _Buffer(bytearray):
+    pass
+
+
+@pytest.mark.parametrize(
+    "data", [b"", b"\x01\x02", bytearray(b"\x03" * 64), _Buffer(b"\x04"), memoryview(b"\x05\x06"), [7, 8], 3]
+)
+def test_the_copies_of_data_are_the_types_own(data: object) -> None:
+    """TO_BYTES and TO_BYTEARRAY give what bytes() and bytearray() give, as new buffers (the C helper's
+    copies when compiled); anything but bytes and bytearray goes to the type itself, as the call does."""
+    assert type(frames.TO_BYTES(data)) is bytes and frames.TO_BYTES(data) == bytes(data)  # type: ignore[call-overload]
+    copy = frames.TO_BYTEARRAY(data)
+    assert type(copy) is bytearray and copy == bytearray(data)  # type: ignore[call-overload]
+    assert copy is not data
+    if type(data) is bytearray:
+        data.append(0)  # the copy is a buffer of its own
+        assert len(copy) == len(data) - 1
+    with pytest.raises(TypeError):
+        frames.TO_BYTES(1.5)
+    with pytest.raises(TypeError):
+        frames.TO_BYTEARRAY(None)
+
+
 def test_the_interpreted_builders_equal_the_constructor_too() -> None:
     """This module's tests once more with ``WGBENCH_PURE=1``: the slot sets the C helper replaces."""
     env = {**os.environ, "WGBENCH_PURE": "1"}

@@ -7,6 +7,8 @@
  * same slots with setattr.  read(msg) gives the values of the bound slots of a message of exactly
  * the bound class, in bind's order, as one tuple (None for any other object, or while a slot is
  * unset): what getattr of each gives, without a generic attribute lookup each.
+ * to_bytes(data) and to_bytearray(data) are bytes(data) and bytearray(data), the copy of a bytes or
+ * bytearray made directly (anything else is passed to the type, as the call would).
  * tests/test_frames.py compares them with the Python reference slot by slot and counts references.
  */
 #define PY_SSIZE_T_CLEAN
@@ -116,12 +118,39 @@ msgslots_read(PyObject *module, PyObject *msg)
     return out;
 }
 
+static PyObject *
+msgslots_to_bytes(PyObject *module, PyObject *data)
+{
+    if (PyBytes_CheckExact(data)) {
+        Py_INCREF(data); /* immutable: bytes(b) is b */
+        return data;
+    }
+    if (PyByteArray_CheckExact(data)) {
+        return PyBytes_FromStringAndSize(PyByteArray_AS_STRING(data), PyByteArray_GET_SIZE(data));
+    }
+    return PyObject_CallOneArg((PyObject *)&PyBytes_Type, data);
+}
+
+static PyObject *
+msgslots_to_bytearray(PyObject *module, PyObject *data)
+{
+    if (PyByteArray_CheckExact(data)) {
+        return PyByteArray_FromStringAndSize(PyByteArray_AS_STRING(data), PyByteArray_GET_SIZE(data));
+    }
+    if (PyBytes_CheckExact(data)) {
+        return PyByteArray_FromStringAndSize(PyBytes_AS_STRING(data), PyBytes_GET_SIZE(data));
+    }
+    return PyObject_CallOneArg((PyObject *)&PyByteArray_Type, data);
+}
+
 static PyMethodDef msgslots_methods[] = {
     {"bind", msgslots_bind, METH_VARARGS, "bind(cls, names): the slots make() sets, in this order."},
     {"make", (PyCFunction)(void (*)(void))msgslots_make, METH_FASTCALL,
      "make(*values): a new instance of the bound class, each value in its slot; no __init__."},
     {"read", msgslots_read, METH_O,
      "read(obj): the bound slots' values of an instance of exactly the bound class, in order; else None."},
+    {"to_bytes", msgslots_to_bytes, METH_O, "to_bytes(data): bytes(data)."},
+    {"to_bytearray", msgslots_to_bytearray, METH_O, "to_bytearray(data): bytearray(data), a new buffer."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -22,6 +22,7 @@ import importlib
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from copy import deepcopy as _deepcopy
 from typing import Any, Final, cast, final
 
@@ -97,6 +98,9 @@ _HELPER: Final = slot_helper()
 MAKE: Final = _HELPER.make if _HELPER is not None else None
 # read(msg): read_slots(msg) in one C call; None: each reader takes the attributes it needs itself
 READ: Final = _HELPER.read if _HELPER is not None else None
+# bytes(data) and bytearray(data): compiled, the C helper's copies (a call of the type costs twice as much)
+TO_BYTES: Final[Callable[[Any], bytes]] = _HELPER.to_bytes if _HELPER is not None else bytes
+TO_BYTEARRAY: Final[Callable[[Any], bytearray]] = _HELPER.to_bytearray if _HELPER is not None else bytearray
 
 
 def well_typed(msg: object) -> bool:
@@ -261,7 +265,7 @@ def deliver(msg: can.Message, channel: Any, timestamp: Any, peers: list[Any], se
 
 def _copy_data(data: Any, plain: bool) -> Any:
     """A receiver's own data buffer, of the sender's type."""
-    return bytearray(data) if plain else _deepcopy(data)
+    return TO_BYTEARRAY(data) if plain else _deepcopy(data)
 
 
 @final
@@ -313,7 +317,7 @@ class KeepFrames:
         read = READ
         slots: tuple[Any, ...] | None = read(msg) if read is not None else None
         if slots is not None:  # a python-can Message's slots in one read (compiled)
-            self.frames.append((slots[F_TIMESTAMP], slots[F_ARBITRATION_ID], bytes(slots[F_DATA])))
+            self.frames.append((slots[F_TIMESTAMP], slots[F_ARBITRATION_ID], TO_BYTES(slots[F_DATA])))
             return
         src: Any = msg
         self.frames.append((src.timestamp, src.arbitration_id, bytes(src.data)))

@@ -25,6 +25,7 @@ from harness.buses.frames import (
     F_IS_REMOTE_FRAME,
     F_IS_RX,
     READ,
+    TO_BYTES,
 )
 
 
@@ -151,7 +152,8 @@ def drain(
             if fid not in known_ids:
                 stats.unknown_id += 1
             continue  # a known frame for somebody else
-        decoded = decode(fid, cast("bytes | bytearray", data))
+        # compiled (the C helper there), a bytes: the decoder reads its bytes as machine integers
+        decoded = decode(fid, TO_BYTES(data) if read is not None else cast("bytes | bytearray", data))
         status = decoded.status
         name = cast(str, decoded.name)  # a frame the receiver listens to always has its name
         last_status[name] = status
