@@ -122,3 +122,44 @@ def test_a_ports_batch_read_of_wgsim_gives_what_its_recv_gives(limit: int, filte
     filters = [{"can_id": 0x100, "can_mask": 0x700}] if filtered else None  # 0x1xx only: not 0x7E5
     through_take, through_recv = _drain_both(limit, filters)
     assert through_take == through_recv
+
+
+def test_the_receive_loops_recording_keeps_what_the_recorder_keeps() -> None:
+    """Drained with the in-memory keeper as its tap (compiled, the loop hands it the fields it read), a
+    wgsim bus's frames are kept as the recorder's own tap and the keeper called with each message keep
+    them: timestamp, ID and the data's bytes, in order."""
+    from dbc import Receiver, default_codec
+    from dbc.rxstats import RxStats
+    from harness.analysis.recording import Recorder
+    from harness.buses.frames import KeepFrames
+    from harness.runtime.rx import drain
+
+    codec = default_codec()
+    sent = [
+        can.Message(
+            arbitration_id=0x100 + i % 3, data=bytes([i, 255 - i, i % 7]), is_extended_id=False, timestamp=i / 8
+        )
+        for i in range(25)
+    ]
+    tx = can.Bus(interface="wgsim", channel="keep-same", preserve_timestamps=True)
+    rx = can.Bus(interface="wgsim", channel="keep-same", preserve_timestamps=True)
+    try:
+        copies = []
+        for msg in sent:
+            tx.send(msg)
+            copies.append(rx._queue[-1])  # the receiver's own copy, as the drain will see it
+        kept, called, recorder = KeepFrames([]), KeepFrames([]), Recorder(keep=True)
+        drain(rx, Receiver(codec, ()), frozenset(), codec.known_ids, RxStats(), {}, kept, 100, None, rx.take_received)
+        for copy in copies:
+            called(copy)
+            recorder.on_frame(copy)
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+    assert (
+        kept.frames
+        == called.frames
+        == recorder.frames
+        == [(m.timestamp, m.arbitration_id, bytes(m.data)) for m in sent]
+    )
+    assert all(type(data) is bytes for _, _, data in kept.frames)

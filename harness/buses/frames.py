@@ -199,9 +199,12 @@ def received_copy(msg: can.Message, channel: str) -> can.Message:
     return copy
 
 
-def deliver(msg: can.Message, channel: Any, timestamp: Any, peers: list[Any], sender: Any, own: bool) -> None:
-    """``wgsim``'s send (:mod:`harness.buses.simbus`): to each of ``peers`` but ``sender`` (and to
-    ``sender`` too if ``own``), what python-can's ``virtual`` hands each receiver, appended to its ``_queue``.
+def deliver(
+    msg: can.Message, channel: Any, timestamp: Any, peers: list[tuple[Any, deque[Any]]], sender: Any, own: bool
+) -> None:
+    """``wgsim``'s send (:mod:`harness.buses.simbus`): to each of ``peers`` (bus, its receive queue) but
+    ``sender`` (and to ``sender`` too if ``own``), what python-can's ``virtual`` hands each receiver,
+    appended to its queue.
 
     That is ``deepcopy(msg)`` with ``timestamp``, ``channel`` and ``is_rx`` (false on
     the sender's own copy) set: every slot carried over as it is (FD's bit-rate
@@ -235,7 +238,7 @@ def deliver(msg: can.Message, channel: Any, timestamp: Any, peers: list[Any], se
         dlc = src.dlc
     plain = type(data) is bytearray
     make = MAKE
-    for peer in peers:
+    for peer, queue in peers:
         if peer is sender:
             if not own:
                 continue
@@ -243,7 +246,7 @@ def deliver(msg: can.Message, channel: Any, timestamp: Any, peers: list[Any], se
         else:
             is_rx = True
         if make is not None:
-            peer._queue.append(
+            queue.append(
                 make(timestamp, fid, ext, remote, error, channel, fd, is_rx, brs, esi, _copy_data(data, plain), dlc)
             )
             continue
@@ -260,7 +263,7 @@ def deliver(msg: can.Message, channel: Any, timestamp: Any, peers: list[Any], se
         copy.error_state_indicator = esi
         copy.data = bytearray(data) if plain else _deepcopy(data)
         copy.dlc = dlc
-        peer._queue.append(copy)
+        queue.append(copy)
 
 
 def _copy_data(data: Any, plain: bool) -> Any:
@@ -274,7 +277,7 @@ class Delivery:
     receiver by :func:`deliver`, stamped with ``time.time()`` unless timestamps are preserved; after
     the bus's shutdown (``open`` false) ``CanOperationError``.  A bus port calls it directly."""
 
-    def __init__(self, bus: Any, peers: list[Any], channel: Any, preserve: bool, own: bool) -> None:
+    def __init__(self, bus: Any, peers: list[tuple[Any, deque[Any]]], channel: Any, preserve: bool, own: bool) -> None:
         self.bus = bus
         self.peers = peers
         self.channel = channel
@@ -317,10 +320,14 @@ class KeepFrames:
         read = READ
         slots: tuple[Any, ...] | None = read(msg) if read is not None else None
         if slots is not None:  # a python-can Message's slots in one read (compiled)
-            self.frames.append((slots[F_TIMESTAMP], slots[F_ARBITRATION_ID], TO_BYTES(slots[F_DATA])))
+            self.keep(slots[F_TIMESTAMP], slots[F_ARBITRATION_ID], slots[F_DATA])
             return
         src: Any = msg
         self.frames.append((src.timestamp, src.arbitration_id, bytes(src.data)))
+
+    def keep(self, timestamp: Any, arbitration_id: Any, data: Any) -> None:
+        """What a call with a message of these fields keeps (a receive loop that read them calls this)."""
+        self.frames.append((timestamp, arbitration_id, TO_BYTES(data)))
 
 
 def take(queue: deque[Any], bus: Any, limit: int) -> list[Any]:

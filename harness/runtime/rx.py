@@ -24,8 +24,10 @@ from harness.buses.frames import (
     F_IS_FD,
     F_IS_REMOTE_FRAME,
     F_IS_RX,
+    F_TIMESTAMP,
     READ,
     TO_BYTES,
+    KeepFrames,
 )
 
 
@@ -81,6 +83,7 @@ def drain(
     ok = E2EStatus.OK
     batch = take(max_frames) if take is not None else None
     read = READ
+    keep = tap if type(tap) is KeepFrames else None
     recv = bus.recv if batch is None else None  # the bus's one read when it has no batch read
     taken = 0
     for _ in range(max_frames):
@@ -126,7 +129,10 @@ def drain(
             stats.malformed += 1
             continue
         if tap is not None:
-            tap(msg)
+            if keep is not None and slots is not None:  # the recording, with the fields read above
+                keep.keep(slots[F_TIMESTAMP], fid_obj, data)
+            else:
+                tap(msg)
         if fd:
             stats.fd_frames += 1
             continue
