@@ -19,12 +19,13 @@ them in :attr:`Codec.raw` and a :class:`Receiver` hands them on as they are
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from functools import cache
 from importlib import resources
 from pathlib import Path
-from typing import Final, NamedTuple
+from typing import Any, Final, NamedTuple
 
 import cantools
 import cantools.database
@@ -62,9 +63,27 @@ _new_tuple: Final = tuple.__new__
 _DECODED: Final = Decoded  # the class as a C static when compiled
 
 
+def _tuple_maker() -> Any:
+    """The C helper's ``new(cls, *values)`` (``dbc/_ctuple.c``), or None: interpreted, or not built."""
+    if not NATIVE:
+        return None
+    try:
+        return importlib.import_module("dbc._ctuple").new  # served only with the compiled modules
+    except (ImportError, AttributeError):
+        return None
+
+
+_MAKE_TUPLE: Final = _tuple_maker()
+
+
 def make_decoded(name: str | None, signals: Mapping[str, float], status: E2EStatus, counter: int, lost: int) -> Decoded:
     """``Decoded(name, signals, status, counter, lost)``, without the class's Python ``__new__`` (half the
-    cost of a frame's decode, compiled): the same tuple."""
+    cost of a frame's decode, compiled): the same tuple.  Compiled, the C helper builds it (a third of
+    what ``tuple.__new__`` costs through its slot wrapper)."""
+    make = _MAKE_TUPLE
+    if make is not None:
+        made: Decoded = make(_DECODED, name, signals, status, counter, lost, b"")
+        return made
     return _new_tuple(_DECODED, (name, signals, status, counter, lost, b""))
 
 

@@ -368,3 +368,46 @@ def test_the_fast_codec_packs_a_counter_and_signals_anywhere_in_eight_bytes(tmp_
             == packer.decode_word(reference)
             == pytest.approx(msg.decode(reference, decode_choices=False))
         )
+
+
+def test_a_decoded_frame_is_the_named_tuple_its_class_builds() -> None:
+    """make_decoded (the C helper's build when compiled) gives what Decoded(...) gives: the class, the
+    fields, equality, hashing of the same values, and a GC-tracked tuple."""
+    import gc
+
+    from dbc.codec import Decoded, make_decoded
+
+    signals = {"A": 1.5}
+    got = make_decoded("WG_Feedback", signals, E2EStatus.OK, 7, 2)
+    ref = Decoded("WG_Feedback", signals, E2EStatus.OK, 7, 2)
+    assert type(got) is Decoded and got == ref and tuple(got) == tuple(ref)
+    assert got.signals is signals and got.data == b"" and got._asdict() == ref._asdict()
+    assert gc.is_tracked(got)
+    assert hash(make_decoded(None, (), E2EStatus.OK, 1, 0)) == hash(Decoded(None, (), E2EStatus.OK, 1, 0))  # type: ignore[arg-type]
+
+
+def test_the_c_tuple_maker_holds_new_references_and_refuses_what_is_no_tuple_subclass() -> None:
+    import gc
+    import importlib
+    import sys
+
+    from dbc.codec import _MAKE_TUPLE, Decoded
+    from dbc.fastmath import NATIVE
+
+    if _MAKE_TUPLE is None:
+        assert not NATIVE  # built with the compiled modules: compiled, it is there
+        pytest.skip("the C helper runs only with the compiled hot path (make setup)")
+    marker = object()
+    before = sys.getrefcount(marker)
+    made = [_MAKE_TUPLE(Decoded, marker, marker, E2EStatus.OK, i, 0, b"") for i in range(30)]
+    assert sys.getrefcount(marker) - before == 2 * 30
+    assert made[3] == tuple.__new__(Decoded, (marker, marker, E2EStatus.OK, 3, 0, b""))
+    del made
+    gc.collect()
+    assert sys.getrefcount(marker) == before
+    helper = importlib.import_module("dbc._ctuple")
+    for cls in (tuple, dict, 5):
+        with pytest.raises(TypeError, match="tuple subclass"):
+            helper.new(cls, 1)
+    with pytest.raises(TypeError):
+        helper.new()

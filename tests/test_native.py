@@ -157,7 +157,7 @@ def test_the_build_script_lists_the_c_modules_it_builds() -> None:
         import build_native
     finally:
         sys.path.remove(str(native.ROOT / "tools"))
-    assert build_native.C_MODULES == ("harness.buses._msgslots",)
+    assert build_native.C_MODULES == ("dbc._ctuple", "harness.buses._msgslots")
     assert all(native.c_source_path(m).is_file() for m in build_native.C_MODULES)
     if native.status().startswith("compiled"):  # this session runs the build: the manifest has them too
         assert set(native.read_c_modules()) == set(build_native.C_MODULES)

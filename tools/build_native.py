@@ -68,7 +68,7 @@ MODULES: tuple[str, ...] = (
 )
 # hand-written C extension modules (each NAME from NAME.c), built beside them; a module that uses one
 # imports it only when compiled (dbc.fastmath.NATIVE), and its interpreted code is the reference
-C_MODULES: tuple[str, ...] = ("harness.buses._msgslots",)
+C_MODULES: tuple[str, ...] = ("dbc._ctuple", "harness.buses._msgslots")
 GROUP = "wgbench_native"  # mypyc's shared library: wgbench_native__mypyc
 
 
