@@ -163,3 +163,46 @@ def test_the_receive_loops_recording_keeps_what_the_recorder_keeps() -> None:
         == [(m.timestamp, m.arbitration_id, bytes(m.data)) for m in sent]
     )
     assert all(type(data) is bytes for _, _, data in kept.frames)
+
+
+@pytest.mark.parametrize("own", [False, True])
+@pytest.mark.parametrize("preserve", [False, True])
+def test_a_ports_put_delivers_what_its_send_frame_delivers(own: bool, preserve: bool) -> None:
+    """put() (a node's tick) builds wgsim's copies from the fields; send_frame() sends a message: the
+    receivers (and the sender itself with receive_own_messages) get the same slots, counted alike, and
+    after the bus's shutdown both count a transmit error."""
+    import time
+
+    from dbc import default_codec
+    from harness.buses.frames import MESSAGE_SLOTS
+    from harness.runtime.port import BusPort
+
+    codec = default_codec()
+    got: list[list[dict[str, object]]] = []
+    counts = []
+    for way in ("put", "send_frame"):
+        channel = f"put-{way}-{own}-{preserve}"
+        tx = can.Bus(interface="wgsim", channel=channel, preserve_timestamps=preserve, receive_own_messages=own)
+        rx = can.Bus(interface="wgsim", channel=channel, preserve_timestamps=preserve)
+        port = BusPort(tx, codec, (), ("WG_Command",))
+        try:
+            t0 = time.time()
+            payloads = [b"\x01\x02", bytearray(b"\x03" * 8), b""]
+            for i, data in enumerate(payloads):
+                getattr(port, way)(0x120 + i, data, 0.25 * i)
+            t1 = time.time()
+            frames = [*rx._queue, *tx._queue]
+            for msg in frames:
+                assert type(msg.data) is bytearray and all(msg.data is not p for p in payloads)  # its own
+                stamp = msg.timestamp
+                assert stamp in (0.0, 0.25, 0.5) if preserve else t0 <= stamp <= t1
+                assert msg.channel == channel
+            skip = {"channel"} | (set() if preserve else {"timestamp"})
+            got.append([{n: getattr(m, n) for n in MESSAGE_SLOTS if n not in skip} for m in frames])
+        finally:
+            rx.shutdown()
+            tx.shutdown()
+        getattr(port, way)(0x120, b"\x01", 1.0)  # the bus is shut down: an error, counted
+        counts.append((port.tx_count, port.tx_errors))
+    assert got[0] == got[1] and len(got[0]) == 3 * (2 if own else 1)
+    assert counts[0] == counts[1] == (3, 1)

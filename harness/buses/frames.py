@@ -291,6 +291,29 @@ class Delivery:
         src: Any = msg
         deliver(msg, self.channel, src.timestamp if self.preserve else time.time(), self.peers, self.bus, self.own)
 
+    def data_frame(self, timestamp: float, arbitration_id: int, data: bytes | bytearray) -> None:
+        """What a call with ``tx_frame(timestamp, arbitration_id, data)`` delivers, without that message:
+        each receiver's copy built from the fields (by the C helper when compiled)."""
+        make = MAKE
+        if make is None:
+            self(tx_frame(timestamp, arbitration_id, data))
+            return
+        if not self.open:
+            raise can.CanOperationError("wgsim bus is shut down")
+        stamp = timestamp if self.preserve else time.time()
+        n = len(data)
+        for peer, queue in self.peers:
+            if peer is self.bus:
+                if not self.own:
+                    continue
+                is_rx = False
+            else:
+                is_rx = True
+            queue.append(
+                make(stamp, arbitration_id, False, False, False, self.channel, False, is_rx, False, False,
+                     TO_BYTEARRAY(data), n)
+            )  # fmt: skip
+
 
 @final
 class Taker:

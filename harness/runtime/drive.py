@@ -80,7 +80,7 @@ class Node:
         port = self.port
         frames = self.step.step(now, self.k, port.poll(now) if self.reads else [], port.stats, self.loop_stats)
         for fid, data in frames:
-            port.send_frame(fid, data, now)  # called, not bound: compiled, a direct call
+            port.put(fid, data, now)  # called, not bound: compiled, a direct call
 
     async def run(self) -> None:
         """Tick on absolute deadlines until cancelled."""

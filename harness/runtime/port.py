@@ -17,7 +17,7 @@ from dbc.codec import Codec, Decoded, Receiver
 from dbc.e2e import E2EStatus
 from dbc.rxstats import RxStats
 from dbc.secoc import TRIES_PER_POLL, SecOc
-from harness.buses.frames import tx_frame
+from harness.buses.frames import Delivery, tx_frame
 from harness.runtime.rx import FrameDecoder, drain
 
 SENT_MEMORY: Final = 256  # own frames remembered for echo recognition (a quarter of a second of the ECU's)
@@ -79,6 +79,9 @@ class BusPort:
         self._take: Callable[[int], list[can.Message]] | None = getattr(bus, "take_received", None)
         # a bus whose send has a compiled form (wgsim's send_fast): called without an interpreted frame
         self._send: Callable[[can.Message], None] = getattr(bus, "send_fast", None) or bus.send
+        # wgsim's: put() hands it a frame's fields, not a message (when nothing else needs the message)
+        fast: object = self._send
+        self._delivery: Delivery | None = fast if type(fast) is Delivery else None
 
     def poll(self, now: float | None = None) -> list[Decoded]:
         """Every usable frame waiting on the bus, in arrival order (non-blocking); ``now`` the bench time.
@@ -130,6 +133,20 @@ class BusPort:
     def own_echoes(self) -> int:
         """Own frames received back: dropped here by ID, plus those the bus dropped itself (udp_multicast)."""
         return self.stats.own_echo + int(getattr(self.bus, "own_dropped", 0))
+
+    def put(self, fid: int, data: bytes | bytearray, now: float) -> None:
+        """:meth:`send_frame` without the sent message (a node's tick): on ``wgsim``, with no tap, no SecOC
+        and no echo memory, the receivers' copies are built from the fields directly; the same frames."""
+        delivery = self._delivery
+        if delivery is None or self.tap is not None or self.secoc is not None or self._sent is not None:
+            self.send_frame(fid, data, now)
+            return
+        try:
+            delivery.data_frame(now, fid, data)
+        except can.CanError:
+            self.tx_errors += 1
+        else:
+            self.tx_count += 1
 
     def send_frame(self, fid: int, data: bytes | bytearray, now: float) -> can.Message:
         """Put one raw frame on the bus (counted; a bus error is counted, not raised)."""
