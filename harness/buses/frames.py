@@ -200,9 +200,14 @@ def received_copy(msg: can.Message, channel: str) -> can.Message:
 
 
 def deliver(
-    msg: can.Message, channel: Any, timestamp: Any, peers: list[tuple[Any, deque[Any]]], sender: Any, own: bool
+    msg: can.Message,
+    channel: Any,
+    timestamp: Any,
+    peers: list[tuple[Any, Callable[[Any], None]]],
+    sender: Any,
+    own: bool,
 ) -> None:
-    """``wgsim``'s send (:mod:`harness.buses.simbus`): to each of ``peers`` (bus, its receive queue) but
+    """``wgsim``'s send (:mod:`harness.buses.simbus`): to each of ``peers`` (bus, its receive queue's append) but
     ``sender`` (and to ``sender`` too if ``own``), what python-can's ``virtual`` hands each receiver,
     appended to its queue.
 
@@ -238,7 +243,7 @@ def deliver(
         dlc = src.dlc
     plain = type(data) is bytearray
     make = MAKE
-    for peer, queue in peers:
+    for peer, append in peers:
         if peer is sender:
             if not own:
                 continue
@@ -246,9 +251,7 @@ def deliver(
         else:
             is_rx = True
         if make is not None:
-            queue.append(
-                make(timestamp, fid, ext, remote, error, channel, fd, is_rx, brs, esi, _copy_data(data, plain), dlc)
-            )
+            append(make(timestamp, fid, ext, remote, error, channel, fd, is_rx, brs, esi, _copy_data(data, plain), dlc))
             continue
         copy: Any = _new(_Message)
         copy.timestamp = timestamp
@@ -263,7 +266,7 @@ def deliver(
         copy.error_state_indicator = esi
         copy.data = bytearray(data) if plain else _deepcopy(data)
         copy.dlc = dlc
-        queue.append(copy)
+        append(copy)
 
 
 def _copy_data(data: Any, plain: bool) -> Any:
@@ -277,7 +280,9 @@ class Delivery:
     receiver by :func:`deliver`, stamped with ``time.time()`` unless timestamps are preserved; after
     the bus's shutdown (``open`` false) ``CanOperationError``.  A bus port calls it directly."""
 
-    def __init__(self, bus: Any, peers: list[tuple[Any, deque[Any]]], channel: Any, preserve: bool, own: bool) -> None:
+    def __init__(
+        self, bus: Any, peers: list[tuple[Any, Callable[[Any], None]]], channel: Any, preserve: bool, own: bool
+    ) -> None:
         self.bus = bus
         self.peers = peers
         self.channel = channel
@@ -302,14 +307,14 @@ class Delivery:
             raise can.CanOperationError("wgsim bus is shut down")
         stamp = timestamp if self.preserve else time.time()
         n = len(data)
-        for peer, queue in self.peers:
+        for peer, append in self.peers:
             if peer is self.bus:
                 if not self.own:
                     continue
                 is_rx = False
             else:
                 is_rx = True
-            queue.append(
+            append(
                 make(stamp, arbitration_id, False, False, False, self.channel, False, is_rx, False, False,
                      TO_BYTEARRAY(data), n)
             )  # fmt: skip
@@ -357,8 +362,12 @@ def take(queue: deque[Any], bus: Any, limit: int) -> list[Any]:
     """Up to ``limit`` messages off ``queue`` that pass ``bus``'s filters, in order (``wgsim``'s
     :meth:`~harness.buses.simbus.SimBus.take_received`): what ``limit`` calls of its ``recv`` return
     but the ``None`` of an empty queue; a message the filters refuse is dropped, as ``recv`` drops it."""
-    out: list[Any] = []
     filters: object = bus._filters
+    if filters is None and len(queue) <= limit:  # all of it, in two calls
+        out: list[Any] = list(queue)
+        queue.clear()
+        return out
+    out = []
     while queue and len(out) < limit:
         msg = queue.popleft()
         if filters is None or bus._matches_filters(msg):

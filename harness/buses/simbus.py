@@ -35,8 +35,8 @@ from harness.buses.frames import Delivery, Taker
 class SimBus(can.BusABC):
     """In-process bus for the simulated-time runtime (single-threaded)."""
 
-    # each channel's buses, each with its receive queue (the delivery appends to it without a lookup)
-    _channels: ClassVar[dict[str, list[tuple[SimBus, deque[can.Message]]]]] = {}
+    # each channel's buses, each with its receive queue's append (the delivery calls it without a lookup)
+    _channels: ClassVar[dict[str, list[tuple[SimBus, Callable[[can.Message], None]]]]] = {}
     echo_free: ClassVar[bool] = True  # own copies come back with is_rx false (a bus port needs no memory of them)
 
     def __init__(
@@ -54,7 +54,8 @@ class SimBus(can.BusABC):
         super().__init__(channel=channel, **kwargs)
         self.channel_info = f"wgsim in-process channel {self._channel_name!r}"
         self._peers = SimBus._channels.setdefault(self._channel_name, [])
-        self._peers.append((self, self._queue))
+        self._entry = (self, self._queue.append)
+        self._peers.append(self._entry)
         # compiled: what send does, which a bus port calls without this class's interpreted frame; its
         # ``open`` is this bus's own (false once shut down)
         self.send_fast = Delivery(self, self._peers, self._channel_id, self._preserve, self._own)
@@ -84,7 +85,7 @@ class SimBus(can.BusABC):
     def shutdown(self) -> None:
         if self.send_fast.open:
             self.send_fast.open = False
-            self._peers.remove((self, self._queue))
+            self._peers.remove(self._entry)
             if not self._peers:
                 SimBus._channels.pop(self._channel_name, None)
         super().shutdown()
