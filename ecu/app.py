@@ -154,9 +154,9 @@ class EcuApp:
     def on_feedback_e2e(self, t: float, ok_frames: int, bad_frames: int) -> None:
         """This sample's WG_Feedback receptions for the E2E state machine (once per sample)."""
         e2e = self.e2e
-        for _ in range(ok_frames):
+        for _i in range(ok_frames):
             e2e.check(True)
-        for _ in range(bad_frames):
+        for _i in range(bad_frames):
             e2e.check(False)
         if not ok_frames and not bad_frames and self.t_feedback is not None:
             e2e.no_new_data()  # counted apart: the feedback timeout supervises it in time

@@ -214,7 +214,7 @@ class ElectricActuator(ValveTravel):
         seat = 0.0
         jammed = self.jammed
         t_local = self.t
-        for _ in range(n):
+        for _k in range(n):  # a named index: compiled, "_" is Any (an int object each pass)
             t_local += dt
             closure = (theta - lo) * inv_span
             if closure > 1.0:

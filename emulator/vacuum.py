@@ -291,7 +291,7 @@ class VacuumActuator(ValveTravel):
         theta_eq = theta
         omega = 0.0
         inv_dt = 1.0 / dt
-        for _ in range(n):
+        for _k in range(n):  # a named index: compiled, "_" is Any (an int object each pass)
             e = p_t - pa
             if e > 0.0:
                 pa += e * k_bleed + ((e - pilot) * k_vent if e > pilot else 0.0)

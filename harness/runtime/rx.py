@@ -9,7 +9,7 @@ else; it never raises for bus data.
 from __future__ import annotations
 
 from collections.abc import Callable, Collection
-from typing import Protocol, cast
+from typing import Any, Protocol, cast
 
 import can
 
@@ -77,7 +77,8 @@ def drain(
     every count are the same as through ``recv``.
     """
     out: list[Decoded] = []
-    decode = receiver.decode
+    # the ID goes in as the message's own int object (Any: compiled, a typed int would be boxed anew)
+    decode: Callable[[Any, bytes | bytearray], Decoded] = receiver.decode
     wanted = receiver.frame_ids
     counters = stats.per_message
     ok = E2EStatus.OK
@@ -86,7 +87,7 @@ def drain(
     keep = tap if type(tap) is KeepFrames else None
     recv = bus.recv if batch is None else None  # the bus's one read when it has no batch read
     taken = 0
-    for _ in range(max_frames):
+    for _n in range(max_frames):
         if batch is not None:
             if taken == len(batch):
                 return out
@@ -118,6 +119,9 @@ def drain(
             remote = getattr(msg, "is_remote_frame")  # noqa: B009
             ext = getattr(msg, "is_extended_id")  # noqa: B009
             fd = getattr(msg, "is_fd")  # noqa: B009
+        # the ID as the int object the message holds, for the set and dict lookups: the checks below
+        # narrow fid_obj to int, which compiled code unboxes and boxes again (a new object) for each
+        fid_key = fid_obj
         if (
             type(fid_obj) is not int
             or (type(data) is not bytearray and type(data) is not bytes)
@@ -130,7 +134,7 @@ def drain(
             continue
         if tap is not None:
             if keep is not None and slots is not None:  # the recording, with the fields read above
-                keep.keep(slots[F_TIMESTAMP], fid_obj, data)
+                keep.keep(slots[F_TIMESTAMP], fid_key, data)
             else:
                 tap(msg)
         if fd:
@@ -139,27 +143,27 @@ def drain(
         if err or remote or ext:
             stats.malformed += 1
             continue
-        fid = cast(int, fid_obj)
-        if fid in own_ids:
+        if fid_key in own_ids:
             if (slots[F_IS_RX] if slots is not None else getattr(msg, "is_rx")) is False:  # noqa: B009
                 stats.own_echo += 1
                 continue
             if sent is not None:
-                key = (fid, bytes(cast("bytes | bytearray", data)))
+                key = (cast(int, fid_obj), bytes(cast("bytes | bytearray", data)))
                 if key in sent:
                     del sent[key]
                     stats.own_echo += 1
                     continue
             stats.foreign += 1
             ids = stats.foreign_ids
+            fid = cast(int, fid_obj)
             ids[fid] = ids.get(fid, 0) + 1
             continue
-        if fid not in wanted:
-            if fid not in known_ids:
+        if fid_key not in wanted:
+            if fid_key not in known_ids:
                 stats.unknown_id += 1
             continue  # a known frame for somebody else
         # compiled (the C helper there), a bytes: the decoder reads its bytes as machine integers
-        decoded = decode(fid, TO_BYTES(data) if read is not None else cast("bytes | bytearray", data))
+        decoded = decode(fid_key, TO_BYTES(data) if read is not None else cast("bytes | bytearray", data))
         status = decoded.status
         name = cast(str, decoded.name)  # a frame the receiver listens to always has its name
         last_status[name] = status
