@@ -296,9 +296,10 @@ class Delivery:
         src: Any = msg
         deliver(msg, self.channel, src.timestamp if self.preserve else time.time(), self.peers, self.bus, self.own)
 
-    def data_frame(self, timestamp: float, arbitration_id: int, data: bytes | bytearray) -> None:
+    def data_frame(self, timestamp: float, arbitration_id: Any, data: bytes | bytearray) -> None:
         """What a call with ``tx_frame(timestamp, arbitration_id, data)`` delivers, without that message:
-        each receiver's copy built from the fields (by the C helper when compiled)."""
+        each receiver's copy built from the fields (by the C helper when compiled).  ``arbitration_id``
+        is an int, kept as its object (a typed int would be boxed anew for each copy)."""
         make = MAKE
         if make is None:
             self(tx_frame(timestamp, arbitration_id, data))

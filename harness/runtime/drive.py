@@ -17,7 +17,7 @@ import contextlib
 import math
 import time
 from types import TracebackType
-from typing import final
+from typing import Any, final
 
 from dbc.step import Step
 from harness.runtime.clock import Clock, SimEventLoop
@@ -78,7 +78,10 @@ class Node:
     def tick(self, now: float) -> None:
         """One period: poll the port, run the step, send what it returned.  Does not block."""
         port = self.port
-        frames = self.step.step(now, self.k, port.poll(now) if self.reads else [], port.stats, self.loop_stats)
+        # each ID as the frame's own int object (Any: compiled, a typed int is unboxed here and boxed anew)
+        frames: list[tuple[Any, bytes | bytearray]] = self.step.step(
+            now, self.k, port.poll(now) if self.reads else [], port.stats, self.loop_stats
+        )
         for fid, data in frames:
             port.put(fid, data, now)  # called, not bound: compiled, a direct call
 

@@ -9,7 +9,7 @@ on the bus, counting bus errors instead of raising them.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from typing import Final, final
+from typing import Any, Final, final
 
 import can
 
@@ -134,7 +134,7 @@ class BusPort:
         """Own frames received back: dropped here by ID, plus those the bus dropped itself (udp_multicast)."""
         return self.stats.own_echo + int(getattr(self.bus, "own_dropped", 0))
 
-    def put(self, fid: int, data: bytes | bytearray, now: float) -> None:
+    def put(self, fid: Any, data: bytes | bytearray, now: float) -> None:  # fid: an int (kept as its object)
         """:meth:`send_frame` without the sent message (a node's tick): on ``wgsim``, with no tap, no SecOC
         and no echo memory, the receivers' copies are built from the fields directly; the same frames."""
         delivery = self._delivery
