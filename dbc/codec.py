@@ -20,6 +20,7 @@ them in :attr:`Codec.raw` and a :class:`Receiver` hands them on as they are
 from __future__ import annotations
 
 import importlib
+import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from functools import cache
@@ -134,7 +135,7 @@ def _spec(msg: Message) -> MessageSpec:
     data_id = int(msg.dbc.attributes["E2E_DataID"].value) if msg.dbc else msg.frame_id
     auth = msg.dbc.attributes.get("SecOC_AuthBytes") if msg.dbc else None
     return MessageSpec(
-        name=msg.name,
+        name=sys.intern(msg.name),  # the same object as the steps' literals: dict lookups by identity
         frame_id=msg.frame_id,
         length=msg.length,
         data_id=data_id,
@@ -173,7 +174,8 @@ class Codec:
         self.raw: dict[str, RawSpec] = {}  # the diagnostic messages (raw ISO-TP frames)
         for msg in self.database.messages:
             if is_raw(msg):
-                self.raw[msg.name] = RawSpec(msg.name, msg.frame_id, msg.length)
+                name = sys.intern(msg.name)
+                self.raw[name] = RawSpec(name, msg.frame_id, msg.length)
                 continue
             spec = _spec(msg)
             if not fast:

@@ -22,6 +22,7 @@ the builtin are the faster.  The tests compare both ways on every message.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Mapping
 from typing import Any, Final, final
 
@@ -72,7 +73,7 @@ class Field:
         high: float,
         check: bool,
     ) -> None:
-        self.name = name
+        self.name = sys.intern(name)  # the same object as the literals a step keys its values with: lookups by identity
         self.start = start
         self.length = length
         self.signed = signed
