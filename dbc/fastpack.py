@@ -23,7 +23,7 @@ the builtin are the faster.  The tests compare both ways on every message.
 from __future__ import annotations
 
 import sys
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any, Final, final
 
 from cantools.database.can import Message
@@ -114,6 +114,56 @@ def fields_of(message: Message) -> tuple[Field, ...]:
     return tuple(out)
 
 
+def generated(message: Message, crc: str, counter: str) -> tuple[Callable[..., bytearray], Callable[..., Any]]:
+    """Straight-line Python of :meth:`FastPacker.encode` and :meth:`FastPacker.decode_word` for
+    ``message``, written and compiled once: the interpreted way (a loop over the fields costs twice
+    as much in the interpreter; compiled, the loop is the faster).  The same bytes, values, errors and
+    rejections; the tests compare the three ways on every message."""
+    name = message.name
+    fields = fields_of(message)
+    enc = ["def encode(values, counter):", "    try:"]
+    dec = ["def decode(data):", "    w = from_bytes(data, 'little')"]
+    terms: list[str] = []
+    items: list[str] = []
+    app: list[str] = []
+    env: dict[str, Any] = {"EncodeError": EncodeError, "from_bytes": int.from_bytes, "round": round}
+    for i, f in enumerate(fields):
+        env[f"lo{i}"], env[f"hi{i}"] = f.low_tol, f.high_tol
+        env[f"sc{i}"], env[f"of{i}"] = (f.int_scale, f.int_offset) if f.ints else (f.scale, f.offset)
+        dec.append(f"    r{i} = (w >> {f.start}) & {f.mask}")
+        if f.signed:
+            dec.append(f"    if r{i} >> {f.sign_bit}: r{i} -= {f.span}")
+        dec.append(f"    v{i} = r{i}" if f.identity else f"    v{i} = r{i} * sc{i} + of{i}")
+        if f.check:
+            dec.append(f"    if not lo{i} <= v{i} <= hi{i}: return None")
+        items.append(f"{f.name!r}: v{i}")
+        if f.name == crc:
+            continue  # zero at encode time
+        if f.name == counter:
+            terms.append(f"((counter & {f.mask}) << {f.start})")
+            continue
+        app.append(f.name)
+        enc.append(f"        v{i} = values[{f.name!r}]")
+        enc.append(f"        if not lo{i} <= v{i} <= hi{i}:")  # also false for NaN
+        enc.append(f"            raise EncodeError(f'{name}.{f.name}: {{v{i}!r}} outside [{f.low}, {f.high}]')")
+        if f.identity:
+            enc.append(f"        r{i} = v{i} if type(v{i}) is int else round(v{i})")
+        else:
+            enc.append(f"        r{i} = round((v{i} - of{i}) / sc{i})")
+        terms.append(f"((r{i} & {f.mask}) << {f.start})")
+    enc.append("    except KeyError as err:")
+    enc.append(f"        raise EncodeError(f'{name}: missing signal {{err.args[0]!r}}') from None")
+    enc.append(f"    if len(values) != {len(app)}:")
+    enc.append(f"        raise EncodeError(f'{name}: unknown signals {{sorted(set(values) - APP)}}')")
+    enc.append(f"    return bytearray(({' | '.join(terms) or '0'}).to_bytes({message.length}, 'little'))")
+    dec.append("    return {" + ", ".join(items) + "}")
+    env["APP"] = frozenset(app)
+    # our own text, written from the DBC's numbers
+    exec(compile("\n".join(enc), f"<encode {name}>", "exec"), env)
+    exec(compile("\n".join(dec), f"<decode {name}>", "exec"), env)
+    return env["encode"], env["decode"]
+
+
 @final
 class FastPacker:
     """Encoder/decoder of one message.
@@ -132,6 +182,11 @@ class FastPacker:
         self.app_names: frozenset[str] = frozenset(f.name for f in self.app)
         # every signal's name, in order: a decode copies it (a dict of its size, built without resizing)
         self._names: dict[str, Any] = dict.fromkeys(f.name for f in self.fields)
+        # interpreted, the straight-line functions (see generated); compiled, the loops below
+        self._gen_encode: Callable[..., bytearray] | None = None
+        self._gen_decode: Callable[..., Any] | None = None
+        if not NATIVE:
+            self._gen_encode, self._gen_decode = generated(message, crc, counter)
         self.counter_start = 0
         self.counter_mask = 0  # no counter signal: nothing of the counter goes in
         for f in self.fields:
@@ -145,17 +200,20 @@ class FastPacker:
         order, that is missing or outside its limits (also NaN), then for
         unknown signals.
         """
+        gen = self._gen_encode
+        if gen is not None:
+            return gen(values, counter)
         lo, hi = self._pack(values, counter)
         return self._payload(lo, hi)
 
     def encode_e2e(self, values: Mapping[str, Any], counter: int, data_id: int) -> bytearray:
         """:meth:`encode` protected as :func:`dbc.e2e.protect` does it (the counter in bits 8..11, the CRC
         of ``data_id`` and bytes 1.. in byte 0), computed on the packed integers."""
-        lo, hi = self._pack(values, counter)
         if not NATIVE or self.length < 2:  # interpreted, protect() is the faster (and it has the short frames)
-            payload = self._payload(lo, hi)
+            payload = self.encode(values, counter)
             protect(data_id, payload, counter)
             return payload
+        lo, hi = self._pack(values, counter)
         return self.protect_packed(lo, hi, counter, data_id)
 
     def protect_packed(self, lo: int, hi: int, counter: int, data_id: int) -> bytearray:
@@ -227,6 +285,10 @@ class FastPacker:
         """Every signal's value (the CRC and counter included); None if one is outside its limits."""
         if NATIVE:  # compiled byte reads need a bytes (a bytearray's are a Python call each)
             return self.decode_bytes(data if type(data) is bytes else bytes(data))
+        gen = self._gen_decode
+        if gen is not None:
+            decoded: dict[str, float] | None = gen(data)
+            return decoded
         return self.decode_word(data)
 
     def decode_word(self, data: bytes | bytearray) -> dict[str, float] | None:

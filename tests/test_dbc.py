@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import cantools
 import crc
@@ -338,6 +339,53 @@ def test_the_compiled_and_the_interpreted_ways_of_the_fast_codec_agree(name: str
     protect(spec.data_id, reference, counter)
     assert packer.protect_packed(lo, hi, counter, spec.data_id) == reference
     assert packer.encode_e2e(app, counter, spec.data_id) == reference
+    # the straight-line functions (the interpreted way): the same bytes and values
+    gen_encode, gen_decode = _generated(name)
+    assert gen_decode(payload) == values and [type(v) for v in gen_decode(payload).values()] == [
+        type(v) for v in values.values()
+    ]
+    assert gen_encode(app, counter) == packer._payload(lo, hi)
+
+
+_GENERATED: dict[str, tuple[Any, Any]] = {}
+
+
+def _generated(name: str) -> tuple[Any, Any]:
+    from dbc.fastpack import generated
+
+    if name not in _GENERATED:
+        spec = CODEC.spec(name)
+        _GENERATED[name] = generated(spec.message, spec.crc_signal, spec.counter_signal)
+    return _GENERATED[name]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_straight_line_and_the_table_driven_encoders_refuse_alike(name: str) -> None:
+    """Missing, unknown, out-of-range and NaN values: the same EncodeError, word for word; and a decode
+    whose raw value falls outside a field's limits is refused by both."""
+    spec = CODEC.spec(name)
+    packer = spec.packer
+    assert packer is not None
+    gen_encode, gen_decode = _generated(name)
+    decoded = packer.decode_word(bytes(spec.length))
+    good = {k: v for k, v in (decoded or {}).items() if k not in (spec.crc_signal, spec.counter_signal)}
+    first = next(iter(good), None)
+    cases: list[dict[str, Any]] = [{**good, "No_Such_Signal": 1.0}]
+    if first is not None:
+        cases += [{k: v for k, v in good.items() if k != first}, {**good, first: math.nan}, {**good, first: 1e12},
+                  {**good, first: -1e12}]  # fmt: skip
+    errors = []
+    for values in cases:
+        got = []
+        for encode in (gen_encode, lambda v, c: packer._pack(v, c)):
+            with pytest.raises(EncodeError) as err:
+                encode(values, 3)
+            got.append(str(err.value))
+        errors.append(got)
+    assert all(a == b for a, b in errors), errors
+    for raw in (bytes([0xFF] * spec.length), bytes([0x80] * spec.length)):
+        assert (gen_decode(raw) is None) == (packer.decode_word(raw) is None)
+        assert gen_decode(raw) == packer.decode_word(raw)
 
 
 def test_the_fast_codec_packs_a_counter_and_signals_anywhere_in_eight_bytes(tmp_path: Path) -> None:
