@@ -354,7 +354,7 @@ class Receiver:
             else:
                 if e2e_crc(spec.data_id, data) != data[0]:
                     return Decoded(spec.name, _EMPTY, E2EStatus.WRONG_CRC)
-                unpacked = spec.packer.decode_word(data)
+                unpacked = spec.packer.decode(data)  # interpreted: the straight-line decoder
                 counter = data[1] & 0x0F
             if unpacked is None:
                 return Decoded(spec.name, _EMPTY, E2EStatus.OUT_OF_RANGE, counter)

@@ -154,10 +154,28 @@ def tx_frame(timestamp: float, arbitration_id: int, data: bytes | bytearray) -> 
 def data_frame(timestamp: float, arbitration_id: int, is_extended_id: bool, data: bytearray) -> can.Message:
     """``can.Message(timestamp=..., arbitration_id=..., is_extended_id=..., data=data)``: a classic data
     frame, no channel (``is_rx`` as the constructor's default)."""
+    return classic_frame(timestamp, arbitration_id, is_extended_id, None, True, data)
+
+
+def classic_frame(
+    timestamp: float, arbitration_id: Any, is_extended_id: bool, channel: Any, is_rx: bool, data: bytearray
+) -> can.Message:
+    """A classic data frame of these fields (the rest python-can's defaults), ``data`` taken as it is."""
     make = MAKE
     if make is not None:
         made: can.Message = make(
-            timestamp, arbitration_id, is_extended_id, False, False, None, False, True, False, False, data, len(data)
+            timestamp,
+            arbitration_id,
+            is_extended_id,
+            False,
+            False,
+            channel,
+            False,
+            is_rx,
+            False,
+            False,
+            data,
+            len(data),
         )
         return made
     msg: can.Message = _new(_Message)
@@ -166,9 +184,9 @@ def data_frame(timestamp: float, arbitration_id: int, is_extended_id: bool, data
     msg.is_extended_id = is_extended_id
     msg.is_remote_frame = False
     msg.is_error_frame = False
-    msg.channel = None
+    msg.channel = channel
     msg.is_fd = False
-    msg.is_rx = True
+    msg.is_rx = is_rx
     msg.bitrate_switch = False
     msg.error_state_indicator = False
     msg.data = data
@@ -300,14 +318,10 @@ class Delivery:
         """What a call with ``tx_frame(timestamp, arbitration_id, data)`` delivers, without that message:
         each receiver's copy built from the fields (by the C helper when compiled).  ``arbitration_id``
         is an int, kept as its object (a typed int would be boxed anew for each copy)."""
-        make = MAKE
-        if make is None:
-            self(tx_frame(timestamp, arbitration_id, data))
-            return
         if not self.open:
             raise can.CanOperationError("wgsim bus is shut down")
         stamp = timestamp if self.preserve else time.time()
-        n = len(data)
+        channel = self.channel
         for peer, append in self.peers:
             if peer is self.bus:
                 if not self.own:
@@ -315,10 +329,7 @@ class Delivery:
                 is_rx = False
             else:
                 is_rx = True
-            append(
-                make(stamp, arbitration_id, False, False, False, self.channel, False, is_rx, False, False,
-                     TO_BYTEARRAY(data), n)
-            )  # fmt: skip
+            append(classic_frame(stamp, arbitration_id, False, channel, is_rx, TO_BYTEARRAY(data)))
 
 
 @final
