@@ -76,25 +76,66 @@ def test_lockstep_ticks_and_other_timers_see_the_same_times_with_and_without_adv
     assert fast == slow  # the same events in the same order at the same (bit-identical) times
 
 
-def test_advance_to_refuses_when_anything_else_is_due() -> None:
+@pytest.mark.parametrize("way", ["loop", "compiled"])
+def test_advance_to_refuses_when_anything_else_is_due(way: str) -> None:
+    """The loop's advance_to and the lockstep's compiled copy (drive.SimAdvance) on the same cases."""
+    from harness.runtime.drive import SimAdvance, advancer
+
     loop = SimEventLoop()
+    fast = advancer(loop)
+    assert isinstance(fast, SimAdvance)
+    advance, now = (loop.advance_to, loop.time) if way == "loop" else (fast, fast.time)
     try:
-        assert loop.advance_to(0.001)
-        assert loop.time() == 0.001
-        assert not loop.advance_to(0.001)  # not later than now
+        assert advance(0.001)
+        assert now() == loop.time() == 0.001
+        assert not advance(0.001)  # not later than now
+        assert not advance(0.0005)
+        assert not advance(0.001 + 24 * 3600.0 + 1.0)  # beyond asyncio's longest wait
         loop.call_soon(lambda: None)
-        assert not loop.advance_to(0.002)  # something ready to run
+        assert not advance(0.002)  # something ready to run
         loop.run_until_complete(asyncio.sleep(0))
         handle = loop.call_at(0.002 + 5e-10, lambda: None)
-        assert not loop.advance_to(0.002)  # a timer the iteration would run with it
+        assert not advance(0.002)  # a timer the iteration would run with it
         handle.cancel()
-        assert loop.time() == 0.001
+        loop.run_until_complete(asyncio.sleep(0))  # the iteration drops the cancelled timer
+        later = loop.call_at(0.0021, lambda: None)
+        assert advance(0.002)  # one after it is no obstacle
+        later.cancel()
+        loop.run_until_complete(asyncio.sleep(0))
+        assert now() == loop.time() == 0.002
+        polls = loop._virtual._polls
+        for _ in range(200):  # every 64th call looks at the loop's real descriptors, as select() does
+            assert advance(now() + 0.001)
+        assert loop._virtual._polls - polls == 200 and now() == loop.time() == pytest.approx(0.202, abs=1e-12)
+        loop.stop()
+        assert not advance(now() + 0.001)  # a loop told to stop
     finally:
         loop.close()
 
 
+def test_the_compiled_advance_is_left_out_for_a_loop_of_another_advance_or_time() -> None:
+    from harness.runtime.drive import advancer
+
+    class Own(SimEventLoop):
+        def advance_to(self, when: float) -> bool:
+            return False
+
+    class Clock(SimEventLoop):
+        def time(self) -> float:
+            return super().time()
+
+    for loop in (Own(), Clock(), asyncio.SelectorEventLoop()):
+        try:
+            assert advancer(loop) is None
+        finally:
+            loop.close()
+
+
 def test_the_select_bound_is_asyncios() -> None:
+    from harness.runtime import drive
+
     assert clock._MAX_SELECT_S == asyncio.base_events.MAXIMUM_SELECT_TIMEOUT  # type: ignore[attr-defined]
+    assert drive.MAX_SELECT_S == clock._MAX_SELECT_S
 
 
 class _Count:

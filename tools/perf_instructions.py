@@ -44,7 +44,8 @@ def _instructions(tree: Path, seconds: float, pure: bool) -> tuple[int, str]:
             ["valgrind", "--tool=callgrind", f"--callgrind-out-file={tmp}/cg.out",
              sys.executable, "-c", _RUN, str(seconds)],
             cwd=tree, capture_output=True, text=True, check=False,
-            env={**os.environ, "PYTHONPATH": str(tree), **({"WGBENCH_PURE": "1"} if pure else {})},
+            env={**os.environ, "PYTHONPATH": str(tree), "PYTHONHASHSEED": "0",
+                 **({"WGBENCH_PURE": "1"} if pure else {})},
         )  # fmt: skip
     refs = re.search(r"I\s+refs:\s+([\d,]+)", out.stderr)
     if out.returncode != 0 or refs is None:

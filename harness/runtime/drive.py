@@ -17,7 +17,7 @@ import contextlib
 import math
 import time
 from types import TracebackType
-from typing import Any, final
+from typing import Any, Final, final
 
 from dbc.step import Step
 from harness.runtime.clock import Clock, SimEventLoop
@@ -233,6 +233,63 @@ def _tick_all(nodes: list[Node], t0: float, k: int, period_s: float, now: float)
     return k
 
 
+_REFERENCE_ADVANCE: Final = SimEventLoop.advance_to
+_REFERENCE_TIME: Final = SimEventLoop.time
+MAX_SELECT_S: Final = 24 * 3600.0  # asyncio's own bound on one select() wait (clock._MAX_SELECT_S)
+
+
+@final
+class SimAdvance:
+    """:meth:`SimEventLoop.advance_to` and :meth:`SimEventLoop.time` of one loop, compiled: the lockstep
+    calls them every period, and interpreted they cost about 5 % of a period.
+
+    The same decisions on the same state (``tests/test_clock.py`` runs both on the same cases); a
+    loop whose class has its own ``advance_to`` or ``time`` (a subclass's, a test's) is not given
+    one (:func:`advancer`).
+    """
+
+    def __init__(self, loop: Any) -> None:
+        self.loop = loop
+        self.ready: Any = loop._ready  # the loop's own deque, never replaced (its _scheduled list may be)
+        self.virtual: Any = loop._virtual
+        self.resolution: float = loop._clock_resolution
+
+    def time(self) -> float:
+        now: float = self.virtual.now
+        return now
+
+    def __call__(self, when: float) -> bool:
+        if self.ready or self.loop._stopping:
+            return False
+        v = self.virtual
+        now: float = v.now
+        timeout = when - now  # as _run_once computes it
+        if not 0.0 < timeout <= MAX_SELECT_S:
+            return False
+        scheduled: list[Any] = self.loop._scheduled
+        # the iteration also runs every timer due within the clock resolution of the new time
+        if scheduled and scheduled[0]._when < now + timeout + self.resolution:
+            return False
+        # _VirtualSelector.advance: the loop's real descriptors looked at now and then
+        polls: int = v._polls + 1
+        v._polls = polls
+        if polls % 64 == 0 and v._inner.select(0):
+            return False
+        v.now = now + timeout
+        return True
+
+
+def advancer(loop: object) -> SimAdvance | None:
+    """The compiled advance of a :class:`SimEventLoop` whose ``advance_to`` and ``time`` are the class's
+    own; None for any other loop (the lockstep then asks the loop itself)."""
+    if not isinstance(loop, SimEventLoop):
+        return None
+    cls = type(loop)
+    if getattr(cls, "advance_to") is not _REFERENCE_ADVANCE or getattr(cls, "time") is not _REFERENCE_TIME:  # noqa: B009
+        return None
+    return SimAdvance(loop)
+
+
 @final
 class Lockstep:
     """The simulated-time driver: nodes of one period ticked in list order from loop timers.
@@ -272,6 +329,7 @@ class Lockstep:
         self._other_t0: list[float] = []
         self._other_k: list[int] = []
         self._other_lists: list[list[Node]] = [[n] for n in self.others]
+        self._advance: SimAdvance | None = None  # the compiled advance of the loop it runs on (advancer)
 
     async def __aenter__(self) -> Lockstep:
         if self._handle is None:
@@ -299,21 +357,27 @@ class Lockstep:
         nodes, t0, period = self.nodes, self._t0, self.period_s
         # on a SimEventLoop, the deadlines until the next other timer need no
         # loop iteration each: the loop moves time on as its timer would
-        advance = loop.advance_to if isinstance(loop, SimEventLoop) else None
+        fast = self._advance  # compiled, for a SimEventLoop of the class's own (advancer)
+        if fast is None or fast.loop is not loop:
+            fast = self._advance = advancer(loop)
+        advance = None if fast is not None or not isinstance(loop, SimEventLoop) else loop.advance_to
         try:
             i, other_due = self._next_other()  # changes only when an other node ticks
             while True:
+                now = fast.time() if fast is not None else loop.time()
                 if t0 + self._k * period <= other_due:  # the lockstep's nodes first at the same instant
-                    self._k = _tick_all(nodes, t0, self._k, period, loop.time()) + 1
+                    self._k = _tick_all(nodes, t0, self._k, period, now) + 1
                 else:
                     node = self.others[i]
                     self._other_k[i] = (
-                        _tick_all(self._other_lists[i], self._other_t0[i], self._other_k[i], node.period_s, loop.time())
-                        + 1
+                        _tick_all(self._other_lists[i], self._other_t0[i], self._other_k[i], node.period_s, now) + 1
                     )
                     i, other_due = self._next_other()
                 due = min(t0 + self._k * period, other_due)
-                if advance is None or not advance(due):
+                if fast is not None:
+                    if not fast(due):
+                        break
+                elif advance is None or not advance(due):
                     break
         except Exception as err:  # kept for the owner; the bench stops ticking
             self.error = err
