@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Final
 
@@ -23,7 +22,10 @@ class LoopStats:
     late: int = 0  # ticks later than late_threshold_s
     max_s: float = 0.0
     _samples: list[float] = field(default_factory=list, repr=False)
-    _recent: deque[float] = field(default_factory=lambda: deque(maxlen=RECENT), repr=False)
+    # the last RECENT ticks' lateness as a ring (a list and the next slot: compiled, a list's reads
+    # and writes are direct; the percentiles need the values, not their order)
+    _recent: list[float] = field(default_factory=list, repr=False)
+    _recent_next: int = field(default=0, repr=False)
     _recent_nonzero: int = field(default=0, repr=False)  # how many of _recent are not 0.0
 
     def record(self, lateness_s: float) -> None:
@@ -34,11 +36,16 @@ class LoopStats:
         if lateness_s > self.late_threshold_s:
             self.late += 1
         recent = self._recent
-        if len(recent) == RECENT and recent[0] != 0.0:  # the sample the append pushes out
-            self._recent_nonzero -= 1
         if lateness_s != 0.0:
             self._recent_nonzero += 1
-        recent.append(lateness_s)
+        if len(recent) < RECENT:
+            recent.append(lateness_s)
+        else:  # full: the oldest sample's slot takes the new one
+            i = self._recent_next
+            if recent[i] != 0.0:
+                self._recent_nonzero -= 1
+            recent[i] = lateness_s
+            self._recent_next = i + 1 if i + 1 < RECENT else 0
         if len(self._samples) < self.max_samples:
             self._samples.append(lateness_s)
         else:  # keep a uniform-in-time reservoir cheaply: overwrite cyclically
@@ -50,6 +57,7 @@ class LoopStats:
         self.max_s = 0.0
         self._samples.clear()
         self._recent.clear()
+        self._recent_next = 0
         self._recent_nonzero = 0
 
     def percentile(self, q: float) -> float:
@@ -63,7 +71,7 @@ class LoopStats:
         if not self._recent or not self._recent_nonzero:
             # every tick on its deadline (simulated time): what numpy gives for all zeros, without it
             return 0.0, 0.0
-        p50, p99 = np.percentile(np.fromiter(self._recent, float), [50, 99])
+        p50, p99 = np.percentile(np.asarray(self._recent, dtype=float), [50, 99])
         return float(p50), float(p99)
 
     def summary(self) -> dict[str, float]:
