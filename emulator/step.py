@@ -119,6 +119,8 @@ class EmulatorStep:
         self.kind = actuator
         self.actuator = make_actuator(actuator, unit, theta0)
         self._flutter = hasattr(self.actuator, "sensed_theta")
+        # a vacuum actuator's pressures (HIL_TruthAux); asked once: a getattr that fails raises inside
+        self._pressures = hasattr(self.actuator, "actuator_kpa")
         self.sensor = PositionSensor(unit.sensor, random.Random(f"sensor-noise-{noise_seed}"))
         self.engine = engine or Engine()
         self.fault_injection = fault_injection
@@ -194,14 +196,15 @@ class EmulatorStep:
             volts = self.sensor.quantise(faults.sensor_voltage(now, self.sensor.analog(theta)))
         else:
             volts = self.sensor.read(theta)
+        winding_c = act.winding_c
         feedback = {
-            "Feedback_OverTemp": 1 if act.winding_c > 150.0 else 0,
+            "Feedback_OverTemp": 1 if winding_c > 150.0 else 0,
             "Feedback_MotorFault": 1 if busy and faults.motor_fault_flag else 0,
             "Feedback_CommandTimeout": 1 if self._timed_out else 0,
             "Feedback_SupplyLow": 0,
             "Feedback_SensorVoltage": volts,
             "Feedback_MotorCurrent": min(max(act.current_a, -12.8), 12.7),
-            "Feedback_Temperature": min(max(act.winding_c, -40.0), 215.0),
+            "Feedback_Temperature": min(max(winding_c, -40.0), 215.0),
         }
         if busy:
             fid, data = out.encode_next("WG_Feedback", feedback)
@@ -238,8 +241,8 @@ class EmulatorStep:
                     "TruthAux_Sealed": 1 if act.sealed else 0,
                     "TruthAux_ImpactSpeed": min(act.impact_speed, 6553.5),
                     "TruthAux_SealForce": min(act.seat_force_n, 6553.5),
-                    "TruthAux_ActuatorPressure": min(max(getattr(act, "actuator_kpa", 0.0), 0.0), 127.5),
-                    "TruthAux_TankPressure": min(max(getattr(act, "tank_kpa", 0.0), 0.0), 127.5),
+                    "TruthAux_ActuatorPressure": min(max(act.actuator_kpa if self._pressures else 0.0, 0.0), 127.5),
+                    "TruthAux_TankPressure": min(max(act.tank_kpa if self._pressures else 0.0, 0.0), 127.5),
                 },
             )
         if due(k_prev, k, 100):
