@@ -98,7 +98,7 @@ _HELPER: Final = slot_helper()
 MAKE: Final = _HELPER.make if _HELPER is not None else None
 # read(msg): read_slots(msg) in one C call; None: each reader takes the attributes it needs itself
 READ: Final = _HELPER.read if _HELPER is not None else None
-# bytes(data) and bytearray(data): compiled, the C helper's copies (a call of the type costs twice as much)
+# bytes(data) and bytearray(data): compiled, the C helper's copies (a call of the type costs about five times as much)
 TO_BYTES: Final[Callable[[Any], bytes]] = _HELPER.to_bytes if _HELPER is not None else bytes
 TO_BYTEARRAY: Final[Callable[[Any], bytearray]] = _HELPER.to_bytearray if _HELPER is not None else bytearray
 
