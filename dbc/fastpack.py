@@ -16,8 +16,11 @@ message with both paths and require identical bytes, values and rejections.
 Compiled (:data:`NATIVE`), the frame is packed in two 32-bit halves and
 unpacked byte by byte, so that every operation stays on machine integers (a
 64-bit frame as one integer is a heap object in compiled code as in Python),
-and ``round`` is :func:`dbc.fastmath.round_half_even`; interpreted, the one integer and
-the builtin are the faster.  The tests compare both ways on every message.
+and ``round`` is :func:`dbc.fastmath.round_half_even`.  Interpreted, each
+message's encoder and decoder are straight-line Python written once from the
+same specs (:func:`generated`), on the one integer with the builtin ``round``;
+the table-driven loop on the one integer (:meth:`FastPacker.decode_word`,
+``_pack``) is their reference.  The tests compare the ways on every message.
 """
 
 from __future__ import annotations
@@ -283,16 +286,16 @@ class FastPacker:
 
     def decode(self, data: bytes | bytearray) -> dict[str, float] | None:
         """Every signal's value (the CRC and counter included); None if one is outside its limits."""
-        if NATIVE:  # compiled byte reads need a bytes (a bytearray's are a Python call each)
-            return self.decode_bytes(data if type(data) is bytes else bytes(data))
         gen = self._gen_decode
-        if gen is not None:
+        if gen is not None:  # interpreted: the straight-line decoder
             decoded: dict[str, float] | None = gen(data)
             return decoded
-        return self.decode_word(data)
+        # compiled byte reads need a bytes (a bytearray's are a Python call each)
+        return self.decode_bytes(data if type(data) is bytes else bytes(data))
 
     def decode_word(self, data: bytes | bytearray) -> dict[str, float] | None:
-        """:meth:`decode` with the payload as one integer (the faster interpreted)."""
+        """:meth:`decode` with the payload as one integer, table-driven: the reference of the interpreted
+        straight-line decoder (:func:`generated`)."""
         return self._unpack(data, b"", False)
 
     def decode_bytes(self, data: bytes) -> dict[str, float] | None:

@@ -363,7 +363,7 @@ class KeepFrames:
             self.keep(slots[F_TIMESTAMP], slots[F_ARBITRATION_ID], slots[F_DATA])
             return
         src: Any = msg
-        self.frames.append((src.timestamp, src.arbitration_id, bytes(src.data)))
+        self.keep(src.timestamp, src.arbitration_id, src.data)
 
     def keep(self, timestamp: Any, arbitration_id: Any, data: Any) -> None:
         """What a call with a message of these fields keeps (a receive loop that read them calls this)."""
