@@ -146,7 +146,7 @@ def _spec(msg: Message) -> MessageSpec:
         app_signals=tuple(n for n in names if n not in (crc_name, ctr_name)),
         ranges=ranges,
         message=msg,
-        packer=FastPacker(msg, crc_name, ctr_name) if fastpack.supports(msg) else None,
+        packer=FastPacker(msg, crc_name, ctr_name, data_id) if fastpack.supports(msg) else None,
         auth_bytes=int(auth.value) if auth is not None else 0,
     )
 
@@ -218,6 +218,25 @@ class Codec:
         payload = self._encode_reference(spec, values, counter)
         protect(spec.data_id, payload, counter)
         return spec.frame_id, payload
+
+    def e2e_encoder(self, name: str) -> tuple[int, Callable[[Mapping[str, Any], int], bytearray]] | None:
+        """Interpreted, ``(frame_id, encode)`` of message ``name``: ``encode(values, counter)`` is the payload
+        :meth:`encode_payload` returns, straight-line (:func:`dbc.fastpack.generated_e2e`); None compiled, or
+        for a message without a fast packer.  Raises UnknownMessageError."""
+        spec = self.spec(name)
+        packer = spec.packer
+        if packer is None or packer.e2e_encoder is None or packer.data_id != spec.data_id:
+            return None
+        return spec.frame_id, packer.e2e_encoder
+
+    def e2e_decoder(self, name: str) -> Callable[[bytes | bytearray], dict[str, float] | E2EStatus | None] | None:
+        """Interpreted, the straight-line :meth:`dbc.fastpack.FastPacker.decode_e2e` of message ``name`` for its
+        Data ID; None compiled, or for a message without a fast packer.  Raises UnknownMessageError."""
+        spec = self.spec(name)
+        packer = spec.packer
+        if packer is None or packer.e2e_decoder is None or packer.data_id != spec.data_id:
+            return None
+        return packer.e2e_decoder
 
     def _encode_reference(self, spec: MessageSpec, values: Mapping[str, float], counter: int) -> bytearray:
         name = spec.name
@@ -302,6 +321,8 @@ class Receiver:
         e2e = tuple(n for n in wanted if n not in codec.raw)
         self._seq = {codec.spec(n).frame_id: SequenceCheck(max_delta) for n in e2e}
         self._rx = {codec.spec(n).frame_id: (codec.spec(n), self._seq[codec.spec(n).frame_id]) for n in e2e}
+        # interpreted: per frame ID the straight-line E2E decoder (empty compiled)
+        self._straight = {codec.spec(n).frame_id: dec for n in e2e if (dec := codec.e2e_decoder(n)) is not None}
         self._raw = {codec.raw[n].frame_id: codec.raw[n] for n in raw}
         # event messages: the time of the last accepted frame (-inf: none yet)
         self._event_t: dict[int, float] = {
@@ -351,10 +372,12 @@ class Receiver:
                     return Decoded(spec.name, _EMPTY, E2EStatus.WRONG_CRC)
                 unpacked = spec.packer.decode_bytes(pdu)
                 counter = pdu[1] & 0x0F
-            else:
-                if e2e_crc(spec.data_id, data) != data[0]:
-                    return Decoded(spec.name, _EMPTY, E2EStatus.WRONG_CRC)
-                unpacked = spec.packer.decode(data)  # interpreted: the straight-line decoder
+            else:  # interpreted: the straight-line decoder, the CRC checked on the packed integer
+                straight = self._straight.get(frame_id)
+                got = straight(data) if straight is not None else spec.packer.decode_e2e(data, spec.data_id)
+                if isinstance(got, E2EStatus):
+                    return Decoded(spec.name, _EMPTY, got)
+                unpacked = got
                 counter = data[1] & 0x0F
             if unpacked is None:
                 return Decoded(spec.name, _EMPTY, E2EStatus.OUT_OF_RANGE, counter)

@@ -76,6 +76,61 @@ def e2e_crc_bytes(data_id: int, payload: bytes) -> int:
     return value ^ CRC_XOR
 
 
+# The CRC is linear over GF(2) in the register and the bytes (the table of zero init and final xor is),
+# so the CRC of a payload of fixed length is a constant (the Data ID's bytes and the init value, carried
+# through the payload's length) xor one table entry per payload byte, the table of that byte's distance
+# from the end; two bytes at a time, one entry of a 64 KiB table per byte pair.
+_POWERS: list[bytes] = [bytes(range(256)), CRC_BYTES]  # [k]: the table applied k times
+_PAIRS: dict[int, bytes] = {}  # [k]: a byte pair, its first byte k bytes from the end, the last one 1
+
+
+def _power(k: int) -> bytes:
+    powers = _POWERS
+    while len(powers) <= k:
+        powers.append(powers[-1].translate(CRC_BYTES))
+    return powers[k]
+
+
+def _pair(k: int) -> bytes:
+    table = _PAIRS.get(k)
+    if table is None:
+        first, second = _power(k), _power(k - 1)
+        # the row of second byte h: the first byte's table, each entry xor the second byte's
+        xors = [bytes(v ^ c for v in range(256)) for c in range(256)]
+        table = _PAIRS[k] = b"".join(first.translate(xors[second[h]]) for h in range(256))
+    return table
+
+
+def crc_terms(data_id: int, length: int) -> tuple[int, tuple[tuple[int, int, bytes], ...]]:
+    """:func:`e2e_crc` of a ``length``-byte payload ``w`` (as one little-endian integer) is
+    ``const ^ table[(w >> shift) & mask]`` xored over the terms ``(shift, mask, table)``: (const, terms).
+
+    Bytes 1.. two at a time (mask 0xFFFF), the last one alone when their count is odd (mask 0xFF);
+    :func:`crc_of_word` evaluates it, and straight-line code can (:func:`dbc.fastpack.generated`).
+    """
+    if length < 1:
+        raise ValueError("an E2E payload has at least its CRC byte")
+    value = CRC_TABLE[CRC_INIT ^ (data_id & 0xFF)]
+    value = CRC_TABLE[value ^ ((data_id >> 8) & 0xFF)]
+    const = _power(length - 1)[value] ^ CRC_XOR
+    terms: list[tuple[int, int, bytes]] = []
+    i = 1
+    while i + 1 < length:
+        terms.append((8 * i, 0xFFFF, _pair(length - i)))
+        i += 2
+    if i < length:
+        terms.append((8 * i, 0xFF, CRC_BYTES))
+    return const, tuple(terms)
+
+
+def crc_of_word(const: int, terms: tuple[tuple[int, int, bytes], ...], word: int) -> int:
+    """The CRC :func:`crc_terms` describes, of the payload ``word``: the reference of the generated code."""
+    value = const
+    for shift, mask, table in terms:
+        value ^= table[(word >> shift) & mask]
+    return value
+
+
 def protect(data_id: int, payload: bytearray, counter: int) -> None:
     """Write ``counter`` (bits 8..11) and the CRC (byte 0) into ``payload`` in place."""
     payload[1] = (payload[1] & 0xF0) | (counter & 0x0F)

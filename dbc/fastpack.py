@@ -31,7 +31,7 @@ from typing import Any, Final, final
 
 from cantools.database.can import Message
 
-from dbc.e2e import e2e_crc_bytes, protect
+from dbc.e2e import E2EStatus, crc_terms, e2e_crc_bytes, protect
 from dbc.errors import EncodeError
 from dbc.fastmath import NATIVE, round_half_even
 
@@ -122,6 +122,37 @@ def generated(message: Message, crc: str, counter: str) -> tuple[Callable[..., b
     ``message``, written and compiled once: the interpreted way (a loop over the fields costs twice
     as much in the interpreter; compiled, the loop is the faster).  The same bytes, values, errors and
     rejections; the tests compare the three ways on every message."""
+    return _generate(message, crc, counter, None)
+
+
+def generated_e2e(
+    message: Message, crc: str, counter: str, data_id: int
+) -> tuple[Callable[..., bytearray], Callable[..., Any]]:
+    """:func:`generated` with E2E, for ``data_id``: ``encode(values, counter)`` is :meth:`FastPacker.encode`
+    then :func:`dbc.e2e.protect`; ``decode(data)`` is :data:`E2EStatus.WRONG_CRC` for a payload
+    whose byte 0 is not its :func:`dbc.e2e.e2e_crc`, else what the plain decoder returns.  The CRC
+    is computed on the payload as one integer (:func:`dbc.e2e.crc_terms`); for a payload of 2 bytes
+    or more."""
+    return _generate(message, crc, counter, data_id)
+
+
+def _e2e_layout(fields: tuple[Field, ...], crc: str, counter: str) -> bool:
+    """Whether the CRC signal is byte 0, the counter bits 8..11 and no other signal in bits 0..11."""
+    for f in fields:
+        if f.name == crc:
+            if (f.start, f.length) != (0, 8):
+                return False
+        elif f.name == counter:
+            if (f.start, f.length) != (8, 4):
+                return False
+        elif f.start < 12:
+            return False
+    return True
+
+
+def _generate(
+    message: Message, crc: str, counter: str, data_id: int | None
+) -> tuple[Callable[..., bytearray], Callable[..., Any]]:
     name = message.name
     fields = fields_of(message)
     enc = ["def encode(values, counter):", "    try:"]
@@ -129,7 +160,21 @@ def generated(message: Message, crc: str, counter: str) -> tuple[Callable[..., b
     terms: list[str] = []
     items: list[str] = []
     app: list[str] = []
-    env: dict[str, Any] = {"EncodeError": EncodeError, "from_bytes": int.from_bytes, "round": round}
+    env: dict[str, Any] = {
+        "EncodeError": EncodeError, "from_bytes": int.from_bytes, "round": round, "fround": float.__round__
+    }  # fmt: skip
+    crc_expr = ""
+    if data_id is not None:
+        if message.length < 2:
+            raise ValueError(f"{name}: an E2E payload of {message.length} byte(s) has no counter")
+        const, crc_parts = crc_terms(data_id, message.length)
+        parts = [str(const)]
+        for j, (shift, mask, table) in enumerate(crc_parts):
+            env[f"crc{j}"] = table
+            parts.append(f"crc{j}[(w >> {shift}) & {mask}]")
+        crc_expr = " ^ ".join(parts)
+        env["WRONG_CRC"] = E2EStatus.WRONG_CRC
+        dec.append(f"    if w & 255 != {crc_expr}: return WRONG_CRC")
     for i, f in enumerate(fields):
         env[f"lo{i}"], env[f"hi{i}"] = f.low_tol, f.high_tol
         env[f"sc{i}"], env[f"of{i}"] = (f.int_scale, f.int_offset) if f.ints else (f.scale, f.offset)
@@ -149,16 +194,28 @@ def generated(message: Message, crc: str, counter: str) -> tuple[Callable[..., b
         enc.append(f"        v{i} = values[{f.name!r}]")
         enc.append(f"        if not lo{i} <= v{i} <= hi{i}:")  # also false for NaN
         enc.append(f"            raise EncodeError(f'{name}.{f.name}: {{v{i}!r}} outside [{f.low}, {f.high}]')")
+        # round() of a float is float.__round__ (called directly: half the cost), of anything else its own
         if f.identity:
-            enc.append(f"        r{i} = v{i} if type(v{i}) is int else round(v{i})")
+            rounded = f"(fround(v{i}) if type(v{i}) is float else round(v{i}))"
+            enc.append(f"        r{i} = v{i} if type(v{i}) is int else {rounded}")
         else:
-            enc.append(f"        r{i} = round((v{i} - of{i}) / sc{i})")
+            enc.append(f"        y{i} = (v{i} - of{i}) / sc{i}")
+            enc.append(f"        r{i} = fround(y{i}) if type(y{i}) is float else round(y{i})")
         terms.append(f"((r{i} & {f.mask}) << {f.start})")
     enc.append("    except KeyError as err:")
     enc.append(f"        raise EncodeError(f'{name}: missing signal {{err.args[0]!r}}') from None")
     enc.append(f"    if len(values) != {len(app)}:")
     enc.append(f"        raise EncodeError(f'{name}: unknown signals {{sorted(set(values) - APP)}}')")
-    enc.append(f"    return bytearray(({' | '.join(terms) or '0'}).to_bytes({message.length}, 'little'))")
+    if data_id is None:
+        enc.append(f"    return bytearray(({' | '.join(terms) or '0'}).to_bytes({message.length}, 'little'))")
+    else:
+        # what protect() writes: the counter in bits 8..11 and the CRC in byte 0 (already so in the E2E layout)
+        packed = " | ".join(terms) or "0"
+        if _e2e_layout(fields, crc, counter):
+            enc.append(f"    w = {packed}")
+        else:
+            enc.append(f"    w = (({packed}) & ~0xFFF) | ((counter & 15) << 8)")
+        enc.append(f"    return bytearray((w | ({crc_expr})).to_bytes({message.length}, 'little'))")
     dec.append("    return {" + ", ".join(items) + "}")
     env["APP"] = frozenset(app)
     # our own text, written from the DBC's numbers
@@ -175,7 +232,7 @@ class FastPacker:
     CRC (always 0 at encode time, filled in afterwards) and the alive counter.
     """
 
-    def __init__(self, message: Message, crc: str, counter: str) -> None:
+    def __init__(self, message: Message, crc: str, counter: str, data_id: int | None = None) -> None:
         if not supports(message):
             raise ValueError(f"{message.name}: only non-multiplexed little-endian integer signals are supported")
         self.name: str = message.name
@@ -188,8 +245,15 @@ class FastPacker:
         # interpreted, the straight-line functions (see generated); compiled, the loops below
         self._gen_encode: Callable[..., bytearray] | None = None
         self._gen_decode: Callable[..., Any] | None = None
+        # and with E2E for data_id (the CRC on the packed integer): encode_e2e and decode_e2e for that Data
+        # ID, which the codec's hot paths call directly (None compiled)
+        self.data_id = data_id
+        self.e2e_encoder: Callable[[Mapping[str, Any], int], bytearray] | None = None
+        self.e2e_decoder: Callable[[bytes | bytearray], dict[str, float] | E2EStatus | None] | None = None
         if not NATIVE:
             self._gen_encode, self._gen_decode = generated(message, crc, counter)
+            if data_id is not None and self.length >= 2:
+                self.e2e_encoder, self.e2e_decoder = generated_e2e(message, crc, counter, data_id)
         self.counter_start = 0
         self.counter_mask = 0  # no counter signal: nothing of the counter goes in
         for f in self.fields:
@@ -213,6 +277,9 @@ class FastPacker:
         """:meth:`encode` protected as :func:`dbc.e2e.protect` does it (the counter in bits 8..11, the CRC
         of ``data_id`` and bytes 1.. in byte 0), computed on the packed integers."""
         if not NATIVE or self.length < 2:  # interpreted, protect() is the faster (and it has the short frames)
+            gen = self.e2e_encoder
+            if gen is not None and data_id == self.data_id:  # interpreted: the straight-line one
+                return gen(values, counter)
             payload = self.encode(values, counter)
             protect(data_id, payload, counter)
             return payload
@@ -292,6 +359,17 @@ class FastPacker:
             return decoded
         # compiled byte reads need a bytes (a bytearray's are a Python call each)
         return self.decode_bytes(data if type(data) is bytes else bytes(data))
+
+    def decode_e2e(self, data: bytes | bytearray, data_id: int) -> dict[str, float] | E2EStatus | None:
+        """:meth:`decode` of a payload whose byte 0 is its :func:`dbc.e2e.e2e_crc` for ``data_id``, else
+        :data:`E2EStatus.WRONG_CRC`; ``data`` of the message's length (2 bytes or more)."""
+        gen = self.e2e_decoder
+        if gen is not None and data_id == self.data_id:  # interpreted: the straight-line one
+            return gen(data)
+        pdu = data if type(data) is bytes else bytes(data)
+        if e2e_crc_bytes(data_id, pdu) != pdu[0]:
+            return E2EStatus.WRONG_CRC
+        return self.decode(pdu)
 
     def decode_word(self, data: bytes | bytearray) -> dict[str, float] | None:
         """:meth:`decode` with the payload as one integer, table-driven: the reference of the interpreted

@@ -14,8 +14,8 @@ order.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
-from typing import Protocol
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any, Protocol
 
 from dbc.codec import Codec, Decoded
 from dbc.rxstats import RxStats
@@ -76,12 +76,23 @@ class Transmitter:
         self.names = tuple(names)
         self._counters = dict.fromkeys(self.names, 0)
         self.frames: list[Frame] = []
+        # interpreted: the messages' straight-line E2E encoders, called without the codec's lookups
+        straight = {n: codec.e2e_encoder(n) for n in self.names if n in codec.specs}
+        self._straight: dict[str, tuple[int, Callable[[Mapping[str, Any], int], bytearray]]] | None = {
+            n: e for n, e in straight.items() if e is not None
+        } or None
 
     def send(self, name: str, values: Mapping[str, float]) -> None:
         """Encode ``name`` with the next alive counter and queue it."""
         counter = self._counters[name]
         self._counters[name] = (counter + 1) & 0x0F
         # the payload goes into the frame as it is: the encoder made it for this frame alone
+        straight = self._straight
+        if straight is not None:
+            enc = straight.get(name)
+            if enc is not None:
+                self.frames.append((enc[0], enc[1](values, counter)))
+                return
         self.frames.append(self.codec.encode_payload(name, values, counter))
 
     def encode_next(self, name: str, values: Mapping[str, float]) -> tuple[int, bytes]:

@@ -345,18 +345,38 @@ def test_the_compiled_and_the_interpreted_ways_of_the_fast_codec_agree(name: str
         type(v) for v in values.values()
     ]
     assert gen_encode(app, counter) == packer._payload(lo, hi)
+    # ... and with E2E: protect()'s bytes, and the CRC checked as e2e_crc checks it
+    e2e_encode, e2e_decode = _generated(name, spec.data_id)
+    assert e2e_encode(app, counter) == reference
+    assert e2e_decode(reference) == packer.decode_word(reference)
+    wrong_crc = e2e_crc(spec.data_id, payload) != payload[0]
+    assert e2e_decode(payload) == (E2EStatus.WRONG_CRC if wrong_crc else values)
 
 
-_GENERATED: dict[str, tuple[Any, Any]] = {}
+_GENERATED: dict[tuple[str, int | None], tuple[Any, Any]] = {}
 
 
-def _generated(name: str) -> tuple[Any, Any]:
-    from dbc.fastpack import generated
+def _generated(name: str, data_id: int | None = None) -> tuple[Any, Any]:
+    from dbc.fastpack import generated, generated_e2e
 
-    if name not in _GENERATED:
+    key = (name, data_id)
+    if key not in _GENERATED:
         spec = CODEC.spec(name)
-        _GENERATED[name] = generated(spec.message, spec.crc_signal, spec.counter_signal)
-    return _GENERATED[name]
+        make = generated(spec.message, spec.crc_signal, spec.counter_signal) if data_id is None else None
+        _GENERATED[key] = make or generated_e2e(spec.message, spec.crc_signal, spec.counter_signal, data_id or 0)
+    return _GENERATED[key]
+
+
+@given(st.integers(0, 0xFFFF), st.binary(min_size=1, max_size=8))
+@settings(max_examples=400, deadline=None)
+def test_the_crc_of_a_payload_as_one_integer_is_e2e_crc(data_id: int, payload: bytes) -> None:
+    from dbc.e2e import crc_of_word, crc_terms
+
+    const, terms = crc_terms(data_id, len(payload))
+    assert crc_of_word(const, terms, int.from_bytes(payload, "little")) == e2e_crc(data_id, payload)
+    # byte 0 is not covered: the word with another byte 0 has the same CRC
+    other = bytes([payload[0] ^ 0xA5]) + payload[1:]
+    assert crc_of_word(const, terms, int.from_bytes(other, "little")) == e2e_crc(data_id, payload)
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -391,7 +411,7 @@ def test_the_straight_line_and_the_table_driven_encoders_refuse_alike(name: str)
 def test_the_fast_codec_packs_a_counter_and_signals_anywhere_in_eight_bytes(tmp_path: Path) -> None:
     # the bench DBC keeps its counters in bits 8..11; a user's may not: a counter in the upper half, a
     # signal across bit 32, one in the top bits, each packed as cantools packs them
-    from dbc.fastpack import FastPacker
+    from dbc.fastpack import FastPacker, generated_e2e
 
     dbc_text = (
         'VERSION ""\nBS_:\nBU_: A\n'
@@ -416,6 +436,13 @@ def test_the_fast_codec_packs_a_counter_and_signals_anywhere_in_eight_bytes(tmp_
             == packer.decode_word(reference)
             == pytest.approx(msg.decode(reference, decode_choices=False))
         )
+        # with E2E, straight-line: protect()'s bytes (its counter nibble in bits 8..11 too), checked back
+        e2e_encode, e2e_decode = generated_e2e(msg, "M_CRC", "M_Counter", 0x0456)
+        protected = bytearray(reference)
+        protect(0x0456, protected, counter)
+        assert e2e_encode(values, counter) == protected
+        assert e2e_decode(bytes(protected)) == packer.decode_word(protected)
+        assert e2e_decode(bytes([protected[0] ^ 1]) + bytes(protected[1:])) is E2EStatus.WRONG_CRC
 
 
 def test_a_decoded_frame_is_the_named_tuple_its_class_builds() -> None:
