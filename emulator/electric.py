@@ -209,6 +209,8 @@ class ElectricActuator(ValveTravel):
         phase = self.pulsation_phase
         sn, cs = math.sin(phase), math.cos(phase)
         drive = 0.0 if (not self.energised or self.motor_open) else self.drive_pct
+        base = drive - exh0  # the first operation of each substep's net force, the same every substep
+        neg_fs = -f_s
         theta, omega = self.theta, self.omega
         contact = self.in_contact
         seat = 0.0
@@ -221,7 +223,7 @@ class ElectricActuator(ValveTravel):
                 closure = 1.0
             elif closure < 0.0:
                 closure = 0.0
-            net = drive - exh0 - exh1 * closure + puls * sn
+            net = base - exh1 * closure + puls * sn
             sn, cs = sn * cw + cs * sw, cs * cw - sn * sw
             if theta > hi:
                 f = -(k_stop * (theta - hi) + c_stop * omega)
@@ -246,12 +248,12 @@ class ElectricActuator(ValveTravel):
                 omega = 0.0
                 continue
             if omega == 0.0:
-                if -f_s <= net <= f_s:
+                if neg_fs <= net <= f_s:
                     continue  # stuck: static friction holds
                 new = b_gain * (net - f_c if net > 0.0 else net + f_c)
             else:
                 new = a_decay * omega + b_gain * (net - f_c if omega > 0.0 else net + f_c)
-                if (new > 0.0) != (omega > 0.0) and -f_s <= net <= f_s:
+                if (new > 0.0) != (omega > 0.0) and neg_fs <= net <= f_s:
                     new = 0.0  # speed crosses zero inside the stiction band: it sticks
             omega = new
             theta += omega * dt

@@ -101,6 +101,7 @@ READ: Final = _HELPER.read if _HELPER is not None else None
 # bytes(data) and bytearray(data): compiled, the C helper's copies (a call of the type costs about five times as much)
 TO_BYTES: Final[Callable[[Any], bytes]] = _HELPER.to_bytes if _HELPER is not None else bytes
 TO_BYTEARRAY: Final[Callable[[Any], bytearray]] = _HELPER.to_bytearray if _HELPER is not None else bytearray
+_COPY: Final[Callable[[Any], bytearray]] = bytearray.copy
 
 
 def well_typed(msg: object) -> bool:
@@ -322,6 +323,8 @@ class Delivery:
             raise can.CanOperationError("wgsim bus is shut down")
         stamp = timestamp if self.preserve else time.time()
         channel = self.channel
+        # interpreted, a bytearray's own copy() is a third of what a call of the type costs
+        dup: Callable[[Any], bytearray] = TO_BYTEARRAY if MAKE is not None or type(data) is not bytearray else _COPY
         for peer, append in self.peers:
             if peer is self.bus:
                 if not self.own:
@@ -329,7 +332,7 @@ class Delivery:
                 is_rx = False
             else:
                 is_rx = True
-            append(classic_frame(stamp, arbitration_id, False, channel, is_rx, TO_BYTEARRAY(data)))
+            append(classic_frame(stamp, arbitration_id, False, channel, is_rx, dup(data)))
 
 
 @final

@@ -107,18 +107,19 @@ def drain(
         slots: tuple[object, ...] | None = read(msg) if read is not None else None
         if slots is not None:
             fid_obj: object = slots[F_ARBITRATION_ID]
-            data: object = slots[F_DATA]
+            data: Any = slots[F_DATA]
             err: object = slots[F_IS_ERROR_FRAME]
             remote: object = slots[F_IS_REMOTE_FRAME]
             ext: object = slots[F_IS_EXTENDED_ID]
             fd: object = slots[F_IS_FD]
         else:
-            fid_obj = getattr(msg, "arbitration_id")  # noqa: B009
-            data = getattr(msg, "data")  # noqa: B009
-            err = getattr(msg, "is_error_frame")  # noqa: B009
-            remote = getattr(msg, "is_remote_frame")  # noqa: B009
-            ext = getattr(msg, "is_extended_id")  # noqa: B009
-            fd = getattr(msg, "is_fd")  # noqa: B009
+            src: Any = msg  # untyped reads
+            fid_obj = src.arbitration_id
+            data = src.data
+            err = src.is_error_frame
+            remote = src.is_remote_frame
+            ext = src.is_extended_id
+            fd = src.is_fd
         # the ID as the int object the message holds, for the set and dict lookups: the checks below
         # narrow fid_obj to int, which compiled code unboxes and boxes again (a new object) for each
         fid_key = fid_obj
@@ -148,7 +149,7 @@ def drain(
                 stats.own_echo += 1
                 continue
             if sent is not None:
-                key = (cast(int, fid_obj), bytes(cast("bytes | bytearray", data)))
+                key = (cast(int, fid_obj), bytes(data))
                 if key in sent:
                     del sent[key]
                     stats.own_echo += 1
@@ -163,9 +164,10 @@ def drain(
                 stats.unknown_id += 1
             continue  # a known frame for somebody else
         # compiled (the C helper there), a bytes: the decoder reads its bytes as machine integers
-        decoded = decode(fid_key, TO_BYTES(data) if read is not None else cast("bytes | bytearray", data))
+        decoded = decode(fid_key, TO_BYTES(data) if read is not None else data)
         status = decoded.status
-        name = cast(str, decoded.name)  # a frame the receiver listens to always has its name
+        name = decoded.name
+        assert name is not None  # a frame the receiver listens to always has its name
         last_status[name] = status
         if status is ok:
             c = counters[name]
