@@ -206,3 +206,39 @@ def test_a_ports_put_delivers_what_its_send_frame_delivers(own: bool, preserve: 
         counts.append((port.tx_count, port.tx_errors))
     assert got[0] == got[1] and len(got[0]) == 3 * (2 if own else 1)
     assert counts[0] == counts[1] == (3, 1)
+
+
+@pytest.mark.parametrize("interface", ["wgsim", "virtual"])
+def test_a_port_with_filters_counts_an_ill_typed_id_and_loses_no_frame_around_it(interface: str) -> None:
+    """python-can's filter check raises TypeError for an ID that is no int (``can_id ^ "x"``): on a bus
+    with filters, such a message from an in-process sender is counted malformed, and the frames before
+    and after it in the same poll still arrive (wgsim's batch read and python-can's recv alike)."""
+    from dbc import default_codec
+    from harness.runtime.port import BusPort
+
+    codec = default_codec()
+    channel = f"filtered-ill-typed-{interface}"
+    tx = can.Bus(interface=interface, channel=channel)
+    rx = can.Bus(interface=interface, channel=channel, can_filters=[{"can_id": 0x100, "can_mask": 0x700}])
+    port = BusPort(rx, codec, rx=("WG_Command",), tx=())
+    ill_typed = ["x", 272.0, None, b"\x01\x10"]
+    try:
+        sent = 0
+        for i, bad in enumerate(ill_typed):
+            fid, data = codec.encode("WG_Command", {"Command_Duty": 40.0 + i, "Command_Mode": 1}, sent)
+            tx.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+            sent += 1
+            tx.send(can.Message(arbitration_id=bad, data=b"\x00" * 4, is_extended_id=False, check=False))
+        fid, data = codec.encode("WG_Command", {"Command_Duty": 60.0, "Command_Mode": 1}, sent)
+        tx.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+        got = port.poll(0.0)
+        assert [d.signals["Command_Duty"] for d in got] == pytest.approx([40.0, 41.0, 42.0, 43.0, 60.0])
+        assert port.stats.malformed == len(ill_typed)
+        tx.send(can.Message(arbitration_id=0x7E5, data=b"\x00", is_extended_id=False))  # filtered out, as asked
+        assert port.poll(0.0) == [] and port.stats.malformed == len(ill_typed)
+        if interface == "wgsim":  # its recv too hands it over, for the reader to judge
+            tx.send(can.Message(arbitration_id="x", data=b"", is_extended_id=False, check=False))
+            assert rx.recv(0.0).arbitration_id == "x"
+    finally:
+        tx.shutdown()
+        rx.shutdown()

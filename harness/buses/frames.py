@@ -385,6 +385,16 @@ def take(queue: deque[Any], bus: Any, limit: int) -> list[Any]:
     out = []
     while queue and len(out) < limit:
         msg = queue.popleft()
-        if filters is None or bus._matches_filters(msg):
+        if filters is None or passes_filters(bus, msg):
             out.append(msg)
     return out
+
+
+def passes_filters(bus: Any, msg: object) -> bool:
+    """``bus._matches_filters(msg)`` (python-can's filter check), which never raises: a message it cannot
+    judge (an ID that is no int: python-can's check raises ``TypeError``) passes, for the receiver to
+    count it malformed, as it would without filters."""
+    try:
+        return bool(bus._matches_filters(msg))
+    except Exception:  # whatever the sender put in the message
+        return True

@@ -29,7 +29,7 @@ from typing import Any, ClassVar
 
 import can
 
-from harness.buses.frames import Delivery, Taker
+from harness.buses.frames import Delivery, Taker, passes_filters
 
 
 class SimBus(can.BusABC):
@@ -73,7 +73,7 @@ class SimBus(can.BusABC):
         queue = self._queue
         while queue:
             msg = queue.popleft()
-            if self._filters is None or self._matches_filters(msg):
+            if self._filters is None or passes_filters(self, msg):
                 return msg
         return None
 

@@ -55,7 +55,8 @@ def drain(
     """Up to ``max_frames`` frames off ``bus``: the decoded ones whose E2E status is OK, in arrival order.
 
     The rest is counted in ``stats``: malformed (error, remote, extended
-    frames, bus errors, and messages whose fields are not of python-can's
+    frames, bus errors -- whatever the bus's read raises, python-can's own filter check's
+    ``TypeError`` for an ID that is no int too -- and messages whose fields are not of python-can's
     types: an ``arbitration_id`` that is no int, a flag that is no bool, data
     that is no bytes/bytearray), FD frames, own echoes (``is_rx`` false: the
     bus gave back what this node sent), foreign frames on this node's own IDs
@@ -97,7 +98,8 @@ def drain(
             assert recv is not None  # batch is None
             try:
                 got = recv(0.0)
-            except can.CanError:
+            except Exception:  # a bus error, or a bus's own check failing on what arrived
+                # (python-can's filters raise TypeError for an ID that is no int): counted, the frame gone
                 stats.malformed += 1
                 continue
             if got is None:
