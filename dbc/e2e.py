@@ -106,7 +106,7 @@ def crc_terms(data_id: int, length: int) -> tuple[int, tuple[tuple[int, int, byt
     ``const ^ table[(w >> shift) & mask]`` xored over the terms ``(shift, mask, table)``: (const, terms).
 
     Bytes 1.. two at a time (mask 0xFFFF), the last one alone when their count is odd (mask 0xFF);
-    :func:`crc_of_word` evaluates it, and straight-line code can (:func:`dbc.fastpack.generated`).
+    :func:`crc_of_word` evaluates it, and straight-line code can (:func:`dbc.fastpack.generated_e2e`).
     """
     if length < 1:
         raise ValueError("an E2E payload has at least its CRC byte")

@@ -486,3 +486,36 @@ def test_the_c_tuple_maker_holds_new_references_and_refuses_what_is_no_tuple_sub
             helper.new(cls, 1)
     with pytest.raises(TypeError):
         helper.new()
+
+
+def test_a_transmitters_frames_are_the_codecs_payloads_with_its_counters() -> None:
+    """Interpreted, the transmitter calls each message's straight-line E2E encoder itself: the same
+    frames as the codec's encode_payload, counters 0, 1, ... per message; a codec whose encode_payload
+    is its own is still called."""
+    from dbc.codec import Codec
+    from dbc.step import Transmitter
+
+    names = ("WG_Command", "WG_Feedback")
+    values = {name: _zero_values(name) for name in names}
+    out = Transmitter(CODEC, names)
+    for _ in range(18):
+        for name in names:
+            out.send(name, values[name])
+    expected = [CODEC.encode_payload(name, values[name], i % 16) for i in range(18) for name in names]
+    assert out.take() == expected
+
+    class Marked(Codec):
+        def encode_payload(self, name: str, values: Any, counter: int) -> tuple[int, bytearray]:
+            fid, payload = super().encode_payload(name, values, counter)
+            return fid, payload + b"!"
+
+    marked = Transmitter(Marked(), names)
+    marked.send("WG_Command", values["WG_Command"])
+    assert marked.take()[0][1].endswith(b"!")
+
+
+def _zero_values(name: str) -> dict[str, Any]:
+    spec = CODEC.spec(name)
+    assert spec.packer is not None
+    decoded = spec.packer.decode_word(bytes(spec.length)) or {}
+    return {k: v for k, v in decoded.items() if k not in (spec.crc_signal, spec.counter_signal)}
