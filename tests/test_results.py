@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import base64
 import dataclasses
+import importlib.util
 import json
 import re
 import sys
@@ -118,6 +119,9 @@ def test_perf_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert doc["sim"]["frames_per_run"] == pytest.approx(0.2e3 * (2 + 0.6 + 0.06), abs=40)
 
 
+@pytest.mark.skipif(
+    importlib.util.find_spec("control") is None, reason="the optional extra wastegate-bench[bench] (python-control)"
+)
 def test_perf_peer_json(capsys: pytest.CaptureFixture[str]) -> None:
     """The bench beside python-control's loop of the same plant: both ran, and the peer's loop reached its demand."""
     doc = _doc(capsys, "perf", ["perf", "--peer", "--seconds", "1", "--repeat", "1", "--json"])

@@ -3,6 +3,7 @@ resume, the fault matrix as a sweep, one case re-run."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import signal
@@ -22,6 +23,11 @@ from harness.experiments.sweepcase import _unit
 from harness.experiments.sweepcase import run_case as run_sweep_case
 
 ROOT = Path(__file__).resolve().parent.parent
+# the tests that run sweeps on Dask or write their tables (Parquet): with the optional extra only
+needs_sweep_extra = pytest.mark.skipif(
+    any(importlib.util.find_spec(m) is None for m in ("distributed", "pandas", "pyarrow")),
+    reason="the optional extra wastegate-bench[sweep]",
+)
 
 
 def _spec(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
@@ -138,6 +144,7 @@ def test_the_case_is_the_unit_the_factors_say(tmp_path: Path) -> None:
     assert row["passed"] is ref.passed
 
 
+@needs_sweep_extra
 def test_two_dask_workers_give_the_table_of_one_worker(tmp_path: Path) -> None:
     spec = sweep.load_spec(_spec(tmp_path, SMALL))
     one = sweep.run(spec, tmp_path / "one", workers=1)
@@ -163,6 +170,7 @@ def test_the_local_cluster_forks_its_workers_on_linux() -> None:
     assert config["distributed.worker.multiprocessing-method"] == expected == sweep.local_start_method()
 
 
+@needs_sweep_extra
 def test_the_benchmark_runs_both_in_new_processes_and_compares_their_tables(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -188,6 +196,7 @@ def test_the_benchmark_runs_both_in_new_processes_and_compares_their_tables(
         sweeptable.benchmark(tmp_path / "bad.toml", tmp_path, 2, repeat=1)
 
 
+@needs_sweep_extra
 def test_an_interrupted_sweep_resumes_to_the_same_table(tmp_path: Path) -> None:
     spec_path = _spec(tmp_path, "seed = 2\n[factors]\nscenario = ['fig14']\nunit_seed = [1, 2, 3, 4, 5, 6, 7, 8]\n")
     out = tmp_path / "out"
@@ -230,6 +239,7 @@ def test_the_fault_matrix_as_a_sweep_is_wgbench_faults_for_that_unit(tmp_path: P
             assert {k[: -len(".pass")]: v for k, v in r.items() if k.endswith(".pass")} == ref.checks
 
 
+@needs_sweep_extra
 def test_cli_summary_exit_code_and_one_case_rerun(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     text = "[factors]\nscenario = ['fig14']\nunit_seed = [1]\n'electric.friction_static_pct' = [2.5, 12.0]\n"
     text += "'electric.friction_coulomb_pct' = [1.5]\n"
