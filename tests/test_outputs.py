@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import sqlite3
 import subprocess
@@ -62,7 +63,8 @@ def test_sqlite_records_every_frame(tmp_path: Path) -> None:
     with Recorder(path, channel="can0", keep=False) as rec:
         for msg in frames:
             rec.on_message(msg)
-    (count,) = sqlite3.connect(path).execute("select count(*) from messages").fetchone()
+    with contextlib.closing(sqlite3.connect(path)) as db:
+        (count,) = db.execute("select count(*) from messages").fetchone()
     assert count == len(frames)
 
 

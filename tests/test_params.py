@@ -106,6 +106,27 @@ def test_identification_recovers_a_hidden_unit_from_its_log(tmp_path: Path) -> N
     assert model.fit_valid_pct > 90.0
 
 
+def test_reading_a_log_closes_its_reader(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A log read for identification is closed after it (python-can's readers close on stop(); an SQLite
+    log's connection left open is a ResourceWarning from Python 3.13 on)."""
+    import can
+
+    log = tmp_path / "capture.db"
+    identify(7, record=log)
+    stopped = []
+    real = can.LogReader
+
+    def reader(path: str) -> object:
+        made = real(path)
+        stop = made.stop
+        made.stop = lambda: (stopped.append(path), stop())[1]  # type: ignore[method-assign]
+        return made
+
+    monkeypatch.setattr(can, "LogReader", reader)
+    identify_log(log)
+    assert stopped == [str(log)]
+
+
 def test_slow_heavy_unit_stays_stable_without_overshoot() -> None:
     unit = params.load_unit(params.shipped("electric-slow-heavy.toml"))[0]
     for name in ("fig14", "fig15"):

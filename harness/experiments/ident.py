@@ -171,7 +171,8 @@ def _read_log(
         reader = can.LogReader(str(path))
     except (OSError, ValueError) as err:
         raise ConfigError(f"{path}: cannot read as a CAN log: {err}") from None
-    with contextlib.closing(reader) if hasattr(reader, "close") else contextlib.nullcontext(reader):
+    # python-can's readers close their file (or database) on leaving a with block (their stop())
+    with reader if hasattr(reader, "__exit__") else contextlib.nullcontext(reader):
         for m in reader:
             entry = by_id.get(m.arbitration_id)
             if entry is None or m.is_error_frame or m.is_remote_frame:
