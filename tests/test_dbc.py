@@ -493,6 +493,7 @@ def test_a_transmitters_frames_are_the_codecs_payloads_with_its_counters() -> No
     frames as the codec's encode_payload, counters 0, 1, ... per message; a codec whose encode_payload
     is its own is still called."""
     from dbc.codec import Codec
+    from dbc.fastmath import NATIVE
     from dbc.step import Transmitter
 
     names = ("WG_Command", "WG_Feedback")
@@ -504,6 +505,15 @@ def test_a_transmitters_frames_are_the_codecs_payloads_with_its_counters() -> No
     expected = [CODEC.encode_payload(name, values[name], i % 16) for i in range(18) for name in names]
     assert out.take() == expected
 
+    if NATIVE:  # compiled, a codec of another class cannot be made (and the test runs again interpreted, below)
+
+        class Refused(Codec):
+            pass
+
+        with pytest.raises(TypeError, match="cannot inherit from compiled"):
+            Refused()
+        return
+
     class Marked(Codec):
         def encode_payload(self, name: str, values: Any, counter: int) -> tuple[int, bytearray]:
             fid, payload = super().encode_payload(name, values, counter)
@@ -512,6 +522,21 @@ def test_a_transmitters_frames_are_the_codecs_payloads_with_its_counters() -> No
     marked = Transmitter(Marked(), names)
     marked.send("WG_Command", values["WG_Command"])
     assert marked.take()[0][1].endswith(b"!")
+
+
+def test_the_transmitter_test_interpreted_too() -> None:
+    """The transmitter's test once more with ``WGBENCH_PURE=1``: its straight-line encoders are used there."""
+    import os
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", __file__,
+         "-k", "transmitters_frames"],
+        capture_output=True, text=True, env={**os.environ, "WGBENCH_PURE": "1"}, timeout=300, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout[-2000:]
+    assert "1 passed" in done.stdout
 
 
 def _zero_values(name: str) -> dict[str, Any]:
