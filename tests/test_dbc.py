@@ -351,6 +351,11 @@ def test_the_compiled_and_the_interpreted_ways_of_the_fast_codec_agree(name: str
     assert e2e_decode(reference) == packer.decode_word(reference)
     wrong_crc = e2e_crc(spec.data_id, payload) != payload[0]
     assert e2e_decode(payload) == (E2EStatus.WRONG_CRC if wrong_crc else values)
+    # the packer's own (straight-line interpreted, byte by byte compiled), for its Data ID and another
+    assert packer.decode_e2e(payload, spec.data_id) == (E2EStatus.WRONG_CRC if wrong_crc else values)
+    other_id = spec.data_id ^ 0x5A5A
+    other_wrong = e2e_crc(other_id, payload) != payload[0]
+    assert packer.decode_e2e(payload, other_id) == (E2EStatus.WRONG_CRC if other_wrong else values)
 
 
 _GENERATED: dict[tuple[str, int | None], tuple[Any, Any]] = {}
