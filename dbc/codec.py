@@ -224,19 +224,20 @@ class Codec:
         :meth:`encode_payload` returns, straight-line (:func:`dbc.fastpack.generated_e2e`); None compiled, or
         for a message without a fast packer.  Raises UnknownMessageError."""
         spec = self.spec(name)
-        packer = spec.packer
-        if packer is None or packer.e2e_encoder is None or packer.data_id != spec.data_id:
-            return None
-        return spec.frame_id, packer.e2e_encoder
+        packer = self._straight_packer(spec)
+        return None if packer is None or packer.e2e_encoder is None else (spec.frame_id, packer.e2e_encoder)
 
     def e2e_decoder(self, name: str) -> Callable[[bytes | bytearray], dict[str, float] | E2EStatus | None] | None:
         """Interpreted, the straight-line :meth:`dbc.fastpack.FastPacker.decode_e2e` of message ``name`` for its
         Data ID; None compiled, or for a message without a fast packer.  Raises UnknownMessageError."""
-        spec = self.spec(name)
+        packer = self._straight_packer(self.spec(name))
+        return None if packer is None else packer.e2e_decoder
+
+    @staticmethod
+    def _straight_packer(spec: MessageSpec) -> FastPacker | None:
+        """The spec's packer if its straight-line E2E functions are for the spec's own Data ID."""
         packer = spec.packer
-        if packer is None or packer.e2e_decoder is None or packer.data_id != spec.data_id:
-            return None
-        return packer.e2e_decoder
+        return packer if packer is not None and packer.data_id == spec.data_id else None
 
     def _encode_reference(self, spec: MessageSpec, values: Mapping[str, float], counter: int) -> bytearray:
         name = spec.name

@@ -79,9 +79,8 @@ class Transmitter:
         # interpreted: the messages' straight-line E2E encoders, called without the codec's lookups (what
         # its encode_payload calls, unless a subclass has an encode_payload of its own)
         own = type(codec).encode_payload is Codec.encode_payload
-        straight = {n: codec.e2e_encoder(n) for n in self.names if own and n in codec.specs}
         self._straight: dict[str, tuple[int, Callable[[Mapping[str, Any], int], bytearray]]] | None = {
-            n: e for n, e in straight.items() if e is not None
+            n: e for n in self.names if own and n in codec.specs and (e := codec.e2e_encoder(n)) is not None
         } or None
 
     def send(self, name: str, values: Mapping[str, float]) -> None:
